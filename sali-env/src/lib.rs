@@ -1,0 +1,1 @@
+//! Discrete VLN simulator and a procedural Matterport-format world (houses, renderer, episodes, writer).

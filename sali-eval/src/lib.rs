@@ -1,0 +1,1 @@
+//! R2R/REVERIE evaluation.

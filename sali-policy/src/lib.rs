@@ -1,0 +1,1 @@
+//! DUET-compatible navigation policy in candle over safetensors weights, with SALI imagination fusion.

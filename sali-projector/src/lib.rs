@@ -1,0 +1,1 @@
+//! Depth-to-point-cloud reprojection between equirectangular panoramas (Pathdreamer geometry, any heading).
