@@ -1,0 +1,305 @@
+//! R2R and REVERIE annotation files, REVERIE object visibility (`BBoxes.json`), and the instruction ids each
+//! protocol expects.
+
+use std::collections::{BTreeMap, HashMap, HashSet};
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{EvalError, Result, parse_json, read_file};
+
+/// One entry of `R2R_<split>.json` (the schema of the released files; test episodes have no `distance`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct R2rEpisode {
+    /// Length of `path` in metres, as released (not used by the evaluators).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub distance: Option<f64>,
+    /// Scan id.
+    pub scan: String,
+    /// Path id; instruction ids are `"{path_id}_{k}"`.
+    pub path_id: u64,
+    /// Annotated path, start first; the goal is its last viewpoint.
+    pub path: Vec<String>,
+    /// Start heading in radians.
+    pub heading: f64,
+    /// The instructions (three in R2R; a few episodes have four).
+    pub instructions: Vec<String>,
+}
+
+/// One entry of `REVERIE_<split>.json` (v1, the version DUET uses). Test entries lack the goal fields.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ReverieEpisode {
+    /// Length of `path` in metres, as released.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub distance: Option<f64>,
+    /// Index in the release (unused).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ix: Option<u64>,
+    /// Scan id.
+    pub scan: String,
+    /// Start heading in radians.
+    pub heading: f64,
+    /// Detailed (R2R-like) instructions of the same path, when the release has them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub instructions_l: Option<Vec<String>>,
+    /// Path id of the underlying R2R-style path.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub path_id: Option<u64>,
+    /// Target object id (an instance id of the scan).
+    #[serde(default, rename = "objId", skip_serializing_if = "Option::is_none")]
+    pub obj_id: Option<u64>,
+    /// Annotated path to a viewpoint from which the object is visible.
+    pub path: Vec<String>,
+    /// `"{path_id}_{objId}"`; instruction ids are `"{id}_{k}"`.
+    pub id: String,
+    /// The high-level instructions.
+    pub instructions: Vec<String>,
+}
+
+/// One object seen from one viewpoint in `BBoxes.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BBoxObject {
+    /// Fine-grained object name (may contain `#`, as Matterport's category names do).
+    pub name: String,
+    /// Indices (0..36) of the discrete views in which the object is visible.
+    pub visible_pos: Vec<u32>,
+    /// One `[x, y, w, h]` box per entry of `visible_pos`, in 640×480 view pixels.
+    pub bbox2d: Vec<[i64; 4]>,
+}
+
+/// `BBoxes.json` as DUET merges it: `"{scan}_{viewpoint}" -> objId -> object`.
+pub type BBoxesFile = BTreeMap<String, BTreeMap<String, BBoxObject>>;
+
+/// Which objects are visible from which viewpoint (objects with a non-empty `visible_pos` only, as both evaluators).
+#[derive(Debug, Clone, Default)]
+pub struct ObjectVisibility {
+    /// `(scan, viewpoint)` -> visible object ids.
+    by_viewpoint: HashMap<(String, String), HashSet<String>>,
+    /// `(scan, objId)` -> number of viewpoints it is visible from.
+    viewpoint_count: HashMap<(String, String), usize>,
+}
+
+#[derive(Deserialize)]
+struct LeanObject {
+    visible_pos: Vec<serde::de::IgnoredAny>,
+}
+
+impl ObjectVisibility {
+    /// Load a merged `BBoxes.json`.
+    pub fn load(path: &Path) -> Result<Self> {
+        let bytes = read_file(path)?;
+        let file: HashMap<String, HashMap<String, LeanObject>> = parse_json(path, &bytes)?;
+        let mut vis = Self::default();
+        for (key, objects) in file {
+            let Some((scan, viewpoint)) = key.split_once('_') else {
+                return Err(EvalError::Format {
+                    path: path.to_owned(),
+                    message: format!("key {key:?} is not of the form <scan>_<viewpoint>"),
+                });
+            };
+            let visible = objects.into_iter().filter(|(_, o)| !o.visible_pos.is_empty()).map(|(id, _)| id);
+            vis.insert(scan, viewpoint, visible);
+        }
+        Ok(vis)
+    }
+
+    /// Build from an in-memory [`BBoxesFile`].
+    pub fn from_file(file: &BBoxesFile) -> Self {
+        let mut vis = Self::default();
+        for (key, objects) in file {
+            if let Some((scan, viewpoint)) = key.split_once('_') {
+                let visible = objects.iter().filter(|(_, o)| !o.visible_pos.is_empty()).map(|(id, _)| id.clone());
+                vis.insert(scan, viewpoint, visible);
+            }
+        }
+        vis
+    }
+
+    fn insert(&mut self, scan: &str, viewpoint: &str, visible: impl Iterator<Item = String>) {
+        let set = self.by_viewpoint.entry((scan.to_owned(), viewpoint.to_owned())).or_default();
+        for id in visible {
+            if set.insert(id.clone()) {
+                *self.viewpoint_count.entry((scan.to_owned(), id)).or_default() += 1;
+            }
+        }
+    }
+
+    /// Whether `obj_id` is visible from `viewpoint` of `scan`.
+    pub fn is_visible(&self, scan: &str, viewpoint: &str, obj_id: &str) -> bool {
+        self.by_viewpoint.get(&(scan.to_owned(), viewpoint.to_owned())).is_some_and(|set| set.contains(obj_id))
+    }
+
+    /// Number of viewpoints from which `obj_id` of `scan` is visible.
+    pub fn viewpoints_seeing(&self, scan: &str, obj_id: &str) -> usize {
+        self.viewpoint_count.get(&(scan.to_owned(), obj_id.to_owned())).copied().unwrap_or(0)
+    }
+}
+
+/// Which task an annotation file belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Task {
+    /// Room-to-Room: reach the goal viewpoint (within 3 m).
+    R2r,
+    /// REVERIE: reach a viewpoint that sees the target object, and name the object.
+    Reverie,
+}
+
+/// One scorable instruction: an instruction id with its episode's ground truth.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Instruction {
+    /// `"{path_id}_{k}"` (R2R) or `"{path_id}_{objId}_{k}"` (REVERIE).
+    pub instr_id: String,
+    /// Scan id.
+    pub scan: String,
+    /// Annotated path (start first).
+    pub path: Vec<String>,
+    /// Instruction text (empty when the id has no instruction, see [`Annotations::official_ids`]).
+    pub text: String,
+    /// REVERIE target object id.
+    pub obj_id: Option<String>,
+}
+
+/// The instructions of one or more annotation files, under both protocols' id rules.
+#[derive(Debug, Clone)]
+pub struct Annotations {
+    task: Task,
+    /// Ids the official evaluator expects, in file order.
+    official: Vec<String>,
+    /// Ids DUET builds (every instruction with a gt path), in file order.
+    duet: Vec<String>,
+    /// Ground truth by instruction id (official and DUET ids share one table; they coincide where both exist).
+    by_id: HashMap<String, Instruction>,
+}
+
+impl Annotations {
+    /// R2R episodes. Official ids are `{path_id}_{0,1,2}` (Matterport3DSimulator hard-codes three, so a fourth
+    /// instruction is never scored); DUET ids are `{path_id}_{k}` for every instruction of a path of at least two
+    /// viewpoints.
+    pub fn r2r(episodes: &[R2rEpisode]) -> Self {
+        let mut ann = Self::empty(Task::R2r);
+        // The official evaluator keys gt by path_id, so a later episode with the same path_id replaces an earlier one.
+        for ep in episodes {
+            let make = |k: usize| Instruction {
+                instr_id: format!("{}_{k}", ep.path_id),
+                scan: ep.scan.clone(),
+                path: ep.path.clone(),
+                text: ep.instructions.get(k).cloned().unwrap_or_default(),
+                obj_id: None,
+            };
+            for k in 0..3 {
+                let ins = make(k);
+                ann.official.push(ins.instr_id.clone());
+                ann.by_id.insert(ins.instr_id.clone(), ins);
+            }
+            if ep.path.len() > 1 {
+                for k in 0..ep.instructions.len() {
+                    let ins = make(k);
+                    ann.duet.push(ins.instr_id.clone());
+                    ann.by_id.entry(ins.instr_id.clone()).or_insert(ins);
+                }
+            }
+        }
+        ann.dedup_ids();
+        ann
+    }
+
+    /// REVERIE episodes. Both evaluators use `{id}_{k}` for every instruction, `id = "{path_id}_{objId}"`; only
+    /// episodes with a target object can be scored.
+    pub fn reverie(episodes: &[ReverieEpisode]) -> Self {
+        let mut ann = Self::empty(Task::Reverie);
+        for ep in episodes {
+            let Some(obj_id) = ep.obj_id else { continue };
+            for (k, text) in ep.instructions.iter().enumerate() {
+                let ins = Instruction {
+                    instr_id: format!("{}_{k}", ep.id),
+                    scan: ep.scan.clone(),
+                    path: ep.path.clone(),
+                    text: text.clone(),
+                    obj_id: Some(obj_id.to_string()),
+                };
+                ann.official.push(ins.instr_id.clone());
+                ann.duet.push(ins.instr_id.clone());
+                ann.by_id.insert(ins.instr_id.clone(), ins);
+            }
+        }
+        ann.dedup_ids();
+        ann
+    }
+
+    fn empty(task: Task) -> Self {
+        Self { task, official: Vec::new(), duet: Vec::new(), by_id: HashMap::new() }
+    }
+
+    fn dedup_ids(&mut self) {
+        for ids in [&mut self.official, &mut self.duet] {
+            let mut seen = HashSet::new();
+            ids.retain(|id| seen.insert(id.clone()));
+        }
+    }
+
+    /// Load one or more `R2R_<split>.json` files.
+    pub fn load_r2r(paths: &[&Path]) -> Result<Self> {
+        let mut episodes = Vec::new();
+        for path in paths {
+            let bytes = read_file(path)?;
+            let mut eps: Vec<R2rEpisode> = parse_json(path, &bytes)?;
+            check_paths(path, eps.iter().map(|e| (e.path_id.to_string(), e.path.len())))?;
+            episodes.append(&mut eps);
+        }
+        Ok(Self::r2r(&episodes))
+    }
+
+    /// Load one or more `REVERIE_<split>.json` files.
+    pub fn load_reverie(paths: &[&Path]) -> Result<Self> {
+        let mut episodes = Vec::new();
+        for path in paths {
+            let bytes = read_file(path)?;
+            let mut eps: Vec<ReverieEpisode> = parse_json(path, &bytes)?;
+            check_paths(path, eps.iter().map(|e| (e.id.clone(), e.path.len())))?;
+            episodes.append(&mut eps);
+        }
+        Ok(Self::reverie(&episodes))
+    }
+
+    /// The task of these annotations.
+    pub fn task(&self) -> Task {
+        self.task
+    }
+
+    /// Instruction ids the official evaluator expects.
+    pub fn official_ids(&self) -> &[String] {
+        &self.official
+    }
+
+    /// Instruction ids DUET can score.
+    pub fn duet_ids(&self) -> &[String] {
+        &self.duet
+    }
+
+    /// Ground truth of an instruction id.
+    pub fn get(&self, instr_id: &str) -> Option<&Instruction> {
+        self.by_id.get(instr_id)
+    }
+
+    /// Every scan the annotations use.
+    pub fn scans(&self) -> Vec<String> {
+        let mut scans: Vec<String> = self.by_id.values().map(|i| i.scan.clone()).collect();
+        scans.sort();
+        scans.dedup();
+        scans
+    }
+}
+
+/// Every episode needs a path: its first viewpoint is the start.
+fn check_paths(path: &Path, episodes: impl Iterator<Item = (String, usize)>) -> Result<()> {
+    for (id, len) in episodes {
+        if len == 0 {
+            return Err(EvalError::Format {
+                path: path.to_owned(),
+                message: format!("episode {id} has an empty path"),
+            });
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,132 @@
+//! `sali-eval`: score R2R / REVERIE submissions from the command line.
+//!
+//! Exit codes: 0 scored, 2 refused (bad input; one `error:` line on stderr), as clap does for bad flags.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::{Args, Parser, Subcommand};
+use sali_eval::report::{JsonOutput, results_table, subset_summaries};
+use sali_eval::{
+    Annotations, Connectivity, EvalConfig, EvalError, Evaluator, ObjectVisibility, Protocol, Submission,
+    SubmissionFormat,
+};
+
+#[derive(Debug, Parser)]
+#[command(name = "sali-eval", version, about = "Exact, fast R2R/REVERIE evaluation (official and DUET protocols)")]
+struct Cli {
+    #[command(subcommand)]
+    task: TaskCmd,
+}
+
+#[derive(Debug, Subcommand)]
+enum TaskCmd {
+    /// Score an R2R submission (NE TL SR SPL OSR nDTW SDTW CLS).
+    R2r(Common),
+    /// Score a REVERIE submission (adds RGS RGSPL); needs --bboxes.
+    Reverie {
+        #[command(flatten)]
+        common: Common,
+        /// Merged object visibility file, `{"<scan>_<vp>": {objId: {name, visible_pos, bbox2d}}}`.
+        #[arg(long)]
+        bboxes: PathBuf,
+    },
+}
+
+#[derive(Debug, Args)]
+struct Common {
+    /// Directory of `<scan>_connectivity.json` files.
+    #[arg(long)]
+    connectivity: PathBuf,
+    /// Annotation file(s) of the split(s) to score (repeat the flag for several).
+    #[arg(long, required = true)]
+    annotations: Vec<PathBuf>,
+    /// Submission: standard `[{"instr_id", "trajectory": [[vp, heading, elevation], ...]}]` or DUET segments.
+    #[arg(long)]
+    submission: PathBuf,
+    /// Which evaluator to reproduce.
+    #[arg(long, value_enum, default_value_t = Protocol::Official)]
+    protocol: Protocol,
+    /// How to read trajectories.
+    #[arg(long, value_enum, default_value_t = SubmissionFormat::Auto)]
+    format: SubmissionFormat,
+    /// Official R2R protocol: charge the graph distance for steps between non-adjacent viewpoints instead of refusing.
+    #[arg(long)]
+    allow_jumps: bool,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    json: bool,
+    /// Write per-instruction scores (JSON list) to this file.
+    #[arg(long)]
+    per_item: Option<PathBuf>,
+    /// Add the SALI paper's instruction subsets S1 (rooms only), S2 (objects only), S3 (rich).
+    #[arg(long)]
+    subsets: bool,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<(), EvalError> {
+    let (common, bboxes) = match cli.task {
+        TaskCmd::R2r(common) => (common, None),
+        TaskCmd::Reverie { common, bboxes } => (common, Some(bboxes)),
+    };
+    let paths: Vec<&Path> = common.annotations.iter().map(PathBuf::as_path).collect();
+    let annotations = match bboxes {
+        None => Annotations::load_r2r(&paths)?,
+        Some(_) => Annotations::load_reverie(&paths)?,
+    };
+    let visibility = bboxes.as_deref().map(ObjectVisibility::load).transpose()?;
+    let submission = Submission::load(&common.submission, common.format)?;
+    let connectivity = Connectivity::load(&common.connectivity, &annotations.scans())?;
+    let config = EvalConfig { protocol: common.protocol, allow_jumps: common.allow_jumps };
+    let report = Evaluator::new(&connectivity, &annotations, visibility.as_ref()).evaluate(&submission, &config)?;
+
+    const SHOWN: usize = 5;
+    for w in report.warnings.iter().take(SHOWN) {
+        eprintln!("warning: {w}");
+    }
+    if report.warnings.len() > SHOWN {
+        eprintln!("warning: ... and {} more", report.warnings.len() - SHOWN);
+    }
+    if let Some(path) = &common.per_item {
+        let text = serde_json::to_string_pretty(&report.items)
+            .map_err(|e| EvalError::Format { path: path.clone(), message: e.to_string() })?;
+        write_atomically(path, text.as_bytes())?;
+    }
+    let subsets = common.subsets.then(|| subset_summaries(&report, &annotations));
+    let mut stdout = std::io::stdout().lock();
+    let out = if common.json {
+        let json = JsonOutput {
+            task: report.task,
+            protocol: report.protocol,
+            summary: &report.summary,
+            warnings: report.warnings.len(),
+            subsets,
+        };
+        let mut text = serde_json::to_string(&json).unwrap_or_default();
+        text.push('\n');
+        text
+    } else {
+        let label = format!("{:?} {:?}", report.task, report.protocol).to_lowercase();
+        results_table(&report, &label, subsets.as_deref())
+    };
+    stdout.write_all(out.as_bytes()).map_err(|e| EvalError::Io { path: "<stdout>".into(), source: e })
+}
+
+/// Write to a temporary sibling and rename, so an existing file is replaced whole or not at all.
+fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), EvalError> {
+    let tmp = path.with_extension("tmp-sali-eval");
+    std::fs::write(&tmp, bytes).map_err(|e| EvalError::Io { path: tmp.clone(), source: e })?;
+    std::fs::rename(&tmp, path).map_err(|e| EvalError::Io { path: path.to_owned(), source: e })
+}

@@ -1,0 +1,260 @@
+//! Agent outputs: the standard submission form and DUET's segment form.
+//!
+//! * standard (Matterport3DSimulator, REVERIE leaderboard):
+//!   `[{"instr_id", "trajectory": [[viewpoint, heading, elevation], ...], "predObjId"?}]`;
+//! * DUET (`agent_base.py` writes `v['path']`): `trajectory` is a list of segments, each a list of viewpoint ids,
+//!   `[[start], [v1], [v2, v3], ...]`; its object prediction is `pred_objid`.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+use crate::error::{EvalError, Result, parse_json, read_file};
+
+/// How to read `trajectory`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SubmissionFormat {
+    /// Decide from the file: steps with numbers after the viewpoint are standard, lists of strings are segments.
+    #[default]
+    Auto,
+    /// `[[viewpoint, heading, elevation], ...]`; only each step's first element is read, as the official evaluator.
+    Standard,
+    /// DUET's `[[start], [v1, v2], ...]`, flattened into one path.
+    Segments,
+}
+
+/// One agent output, normalised.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Prediction {
+    /// Instruction id.
+    pub instr_id: String,
+    /// Every viewpoint of the trajectory in order (flattened segments; consecutive repeats kept).
+    pub path: Vec<String>,
+    /// Number of agent decisions (segments, or steps of the standard form), DUET's `action_steps + 1`.
+    pub segments: usize,
+    /// The predicted object id as Python's `str()` would print it, when the item has one.
+    pub pred_obj_id: Option<String>,
+}
+
+/// A parsed submission file.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Submission {
+    /// Items in file order (duplicates kept: the protocols treat them differently).
+    pub predictions: Vec<Prediction>,
+}
+
+#[derive(Deserialize)]
+struct RawItem {
+    instr_id: Value,
+    trajectory: Vec<Vec<Value>>,
+    #[serde(default, rename = "predObjId", deserialize_with = "present")]
+    pred_obj_id: Option<Value>,
+    #[serde(default, deserialize_with = "present")]
+    pred_objid: Option<Value>,
+}
+
+/// A key that is present maps to `Some`, even when its value is `null` (Python then compares `str(None)`).
+fn present<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Option<Value>, D::Error> {
+    Value::deserialize(d).map(Some)
+}
+
+/// Step shapes seen while detecting the format.
+#[derive(Clone, Copy, PartialEq)]
+enum StepShape {
+    /// `[vp]`: the same under both forms.
+    Single,
+    /// `[vp, number, ...]`.
+    Numeric,
+    /// `[vp, vp, ...]`.
+    Strings,
+}
+
+fn step_shape(step: &[Value]) -> Option<StepShape> {
+    match step {
+        [] => None,
+        [Value::String(_)] => Some(StepShape::Single),
+        [Value::String(_), rest @ ..] if rest.iter().all(Value::is_number) => Some(StepShape::Numeric),
+        all if all.iter().all(Value::is_string) => Some(StepShape::Strings),
+        _ => None,
+    }
+}
+
+/// Python's `str()` of a JSON scalar, so that `objId == str(predObjId)` compares as the evaluators do.
+fn python_str(v: &Value) -> String {
+    match v {
+        Value::Null => "None".to_owned(),
+        Value::Bool(true) => "True".to_owned(),
+        Value::Bool(false) => "False".to_owned(),
+        Value::String(s) => s.clone(),
+        Value::Number(n) => match (n.as_i64(), n.as_u64(), n.as_f64()) {
+            (Some(i), _, _) => i.to_string(),
+            (None, Some(u), _) => u.to_string(),
+            (None, None, Some(f)) if f.fract() == 0.0 && f.abs() < 1e16 => format!("{f:.1}"),
+            (None, None, Some(f)) => format!("{f:?}"),
+            _ => n.to_string(),
+        },
+        other => other.to_string(),
+    }
+}
+
+impl Submission {
+    /// Read a submission file.
+    pub fn load(path: &Path, format: SubmissionFormat) -> Result<Self> {
+        let bytes = read_file(path)?;
+        let raw: Vec<RawItem> = parse_json(path, &bytes)?;
+        Self::from_raw(path, raw, format)
+    }
+
+    /// Parse a submission from JSON text (`origin` names it in errors).
+    pub fn from_json_str(origin: &Path, text: &str, format: SubmissionFormat) -> Result<Self> {
+        let raw: Vec<RawItem> = parse_json(origin, text.as_bytes())?;
+        Self::from_raw(origin, raw, format)
+    }
+
+    fn from_raw(path: &Path, raw: Vec<RawItem>, format: SubmissionFormat) -> Result<Self> {
+        let format_error = |message: String| EvalError::Format { path: path.to_owned(), message };
+        let mut has_numeric = false;
+        let mut has_strings = false;
+        for (i, item) in raw.iter().enumerate() {
+            for (s, step) in item.trajectory.iter().enumerate() {
+                // DUET may write an empty segment; the standard form never has one.
+                if step.is_empty() {
+                    has_strings = true;
+                    continue;
+                }
+                match step_shape(step) {
+                    Some(StepShape::Single) => {}
+                    Some(StepShape::Numeric) => has_numeric = true,
+                    Some(StepShape::Strings) => has_strings = true,
+                    None => {
+                        return Err(format_error(format!(
+                            "item {i}: trajectory step {s} is {}; expected [viewpoint, heading, elevation] or a list \
+                             of viewpoint ids",
+                            Value::Array(step.clone())
+                        )));
+                    }
+                }
+            }
+        }
+        let format = match format {
+            SubmissionFormat::Auto if has_numeric && has_strings => {
+                return Err(format_error(
+                    "mixes standard steps [viewpoint, heading, elevation] and DUET segments; pass --format".into(),
+                ));
+            }
+            SubmissionFormat::Auto if has_numeric => SubmissionFormat::Standard,
+            SubmissionFormat::Auto => SubmissionFormat::Segments,
+            f => f,
+        };
+        if format == SubmissionFormat::Segments && has_numeric {
+            return Err(format_error("--format segments, but some steps hold numbers".into()));
+        }
+        let mut predictions = Vec::with_capacity(raw.len());
+        for (i, item) in raw.into_iter().enumerate() {
+            let Value::String(instr_id) = item.instr_id else {
+                return Err(format_error(format!("item {i}: instr_id {} is not a string", item.instr_id)));
+            };
+            let segments = item.trajectory.len();
+            let mut path = Vec::with_capacity(segments);
+            for step in item.trajectory {
+                match format {
+                    SubmissionFormat::Standard => match step.into_iter().next() {
+                        Some(Value::String(vp)) => path.push(vp),
+                        _ => {
+                            return Err(format_error(format!("instruction {instr_id}: a step has no viewpoint id")));
+                        }
+                    },
+                    _ => path.extend(step.into_iter().filter_map(|v| match v {
+                        Value::String(s) => Some(s),
+                        _ => None,
+                    })),
+                }
+            }
+            let pred_obj_id = item.pred_obj_id.or(item.pred_objid).map(|v| python_str(&v));
+            predictions.push(Prediction { instr_id, path, segments, pred_obj_id });
+        }
+        Ok(Self { predictions })
+    }
+}
+
+/// One item of a standard submission, for writers (agents, `cargo xtask eval`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SubmissionItem {
+    /// Instruction id.
+    pub instr_id: String,
+    /// `[viewpoint, heading, elevation]` per step.
+    pub trajectory: Vec<(String, f64, f64)>,
+    /// REVERIE: the predicted object id.
+    #[serde(default, rename = "predObjId", skip_serializing_if = "Option::is_none")]
+    pub pred_obj_id: Option<i64>,
+}
+
+impl From<&SubmissionItem> for Prediction {
+    fn from(item: &SubmissionItem) -> Self {
+        Prediction {
+            instr_id: item.instr_id.clone(),
+            path: item.trajectory.iter().map(|(vp, _, _)| vp.clone()).collect(),
+            segments: item.trajectory.len(),
+            pred_obj_id: item.pred_obj_id.map(|id| id.to_string()),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str, format: SubmissionFormat) -> Result<Submission> {
+        Submission::from_json_str(Path::new("sub.json"), text, format)
+    }
+
+    #[test]
+    fn detects_standard_and_segments() {
+        let std = parse(r#"[{"instr_id": "1_0", "trajectory": [["a", 0.5, 0], ["b", 1, 0]]}]"#, SubmissionFormat::Auto)
+            .unwrap();
+        assert_eq!(std.predictions[0].path, ["a", "b"]);
+        assert_eq!(std.predictions[0].segments, 2);
+        let seg =
+            parse(r#"[{"instr_id": "1_0", "trajectory": [["a"], ["b", "c"], []]}]"#, SubmissionFormat::Auto).unwrap();
+        assert_eq!(seg.predictions[0].path, ["a", "b", "c"]);
+        assert_eq!(seg.predictions[0].segments, 3);
+    }
+
+    #[test]
+    fn forced_standard_reads_first_element_only() {
+        let sub =
+            parse(r#"[{"instr_id": "1_0", "trajectory": [["a"], ["b", "c"]]}]"#, SubmissionFormat::Standard).unwrap();
+        assert_eq!(sub.predictions[0].path, ["a", "b"]);
+    }
+
+    #[test]
+    fn mixed_and_malformed_are_errors() {
+        let mixed =
+            parse(r#"[{"instr_id": "1_0", "trajectory": [["a", 0.1, 0], ["b", "c"]]}]"#, SubmissionFormat::Auto);
+        assert!(matches!(mixed, Err(EvalError::Format { .. })), "{mixed:?}");
+        let bad_step = parse(r#"[{"instr_id": "1_0", "trajectory": [[1, 2]]}]"#, SubmissionFormat::Auto);
+        assert!(matches!(bad_step, Err(EvalError::Format { .. })), "{bad_step:?}");
+        let bad_id = parse(r#"[{"instr_id": 7, "trajectory": [["a"]]}]"#, SubmissionFormat::Auto);
+        assert!(matches!(bad_id, Err(EvalError::Format { .. })), "{bad_id:?}");
+        match parse("[{\"instr_id\": \"1_0\",\n \"trajectory\": [[\"a\", 0.1 0]]}]", SubmissionFormat::Auto) {
+            Err(EvalError::Json { line, column, .. }) => assert_eq!((line, column), (2, 27)),
+            other => panic!("expected a JSON error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn object_ids_print_as_python_str() {
+        let sub = parse(
+            r#"[{"instr_id": "1_2_0", "trajectory": [["a"]], "predObjId": 215},
+                {"instr_id": "1_2_1", "trajectory": [["a"]], "pred_objid": "215"},
+                {"instr_id": "1_2_2", "trajectory": [["a"]], "predObjId": 215.0},
+                {"instr_id": "1_2_3", "trajectory": [["a"]], "predObjId": null}]"#,
+            SubmissionFormat::Auto,
+        )
+        .unwrap();
+        let ids: Vec<_> = sub.predictions.iter().map(|p| p.pred_obj_id.clone()).collect();
+        assert_eq!(ids, [Some("215".into()), Some("215".into()), Some("215.0".into()), Some("None".into())]);
+    }
+}
