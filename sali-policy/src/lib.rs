@@ -1,1 +1,38 @@
 //! DUET-compatible navigation policy in candle over safetensors weights, with SALI imagination fusion.
+//!
+//! The crate runs DUET's `GlocalTextPathNavCMT` (language, panorama and navigation modes) from weights
+//! under DUET's own key names, reproducing PyTorch's numbers, and adds SALI's imagination nodes to the
+//! global branch with γ-weighted score fusion (paper §3.1.2). It does not build the graph-side inputs
+//! (that is `sali-graph`) and does no training.
+//!
+//! ```
+//! use candle_core::Device;
+//! use sali_policy::{Config, GlocalTextPathNavCMT, Weights};
+//! let cfg = Config::tiny();
+//! let weights = Weights::random(7, 0.02, &Device::Cpu);
+//! let model = GlocalTextPathNavCMT::load(weights.root(), &cfg)?;
+//! assert_eq!(model.config().hidden_size, 32);
+//! # Ok::<(), sali_policy::PolicyError>(())
+//! ```
+
+pub mod checkpoint;
+pub mod config;
+pub mod cross;
+pub mod error;
+pub mod fusion;
+pub mod language;
+pub mod model;
+pub mod nn;
+pub mod panorama;
+pub mod parity;
+pub mod reference;
+pub mod sali;
+pub mod tokenizer;
+pub mod weights;
+
+pub use config::Config;
+pub use error::{PolicyError, Result};
+pub use model::{GlocalTextPathNavCMT, NavigationInputs, NavigationOutputs, TextContext};
+pub use panorama::{PanoramaInputs, PanoramaOutputs};
+pub use sali::{Gamma, ImaginationInputs, SaliConfig, SaliOutputs, SaliPolicy};
+pub use weights::{Init, Vb, Weights};

@@ -1,0 +1,210 @@
+//! DUET's on-disk PyTorch checkpoint (`torch.save` zip) to flat f32 safetensors under the model's keys.
+//!
+//! Handles the fine-tuned layout `ckpt['vln_bert']['state_dict']` (keys `vln_bert.` / `module.vln_bert.`),
+//! a bare `{'state_dict': ..}` and the flat pre-training layout (`bert.` prefix, heads at top level). The
+//! pickle is parsed with candle's reader (`candle_core::pickle`), whose `key` argument only reaches one
+//! level, so the nested dicts are walked here. No Python needed.
+
+use std::collections::{BTreeMap, HashMap};
+use std::io::Read;
+use std::path::Path;
+
+use candle_core::pickle::{Object, Stack, TensorInfo};
+use candle_core::{DType, Device, Tensor};
+
+use crate::config::Config;
+use crate::error::{PolicyError, Result};
+use crate::model::GlocalTextPathNavCMT;
+use crate::weights::expected_keys;
+
+/// Keys of pre-training heads and text-update layers that a navigation model does not have.
+const PRETRAIN_ONLY: [&str; 6] =
+    ["mlm_head.", "image_classifier.", "mrc_head.", ".lang_self_att.", ".lang_inter.", ".lang_output."];
+
+/// What a conversion did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ConvertReport {
+    /// Tensors written.
+    pub written: usize,
+    /// Parameters written.
+    pub parameters: usize,
+    /// Checkpoint keys dropped because they belong to pre-training only.
+    pub dropped: Vec<String>,
+}
+
+fn ckpt_err(path: &Path, message: impl Into<String>) -> PolicyError {
+    PolicyError::Checkpoint { path: path.to_path_buf(), message: message.into() }
+}
+
+fn dict_get(obj: Object, key: &str) -> std::result::Result<Object, Object> {
+    match obj {
+        Object::Dict(kv) => {
+            let mut found = None;
+            let mut rest = vec![];
+            for (k, v) in kv {
+                if found.is_none() && k == Object::Unicode(key.to_string()) {
+                    found = Some(v);
+                } else {
+                    rest.push((k, v));
+                }
+            }
+            found.ok_or(Object::Dict(rest))
+        }
+        other => Err(other),
+    }
+}
+
+fn dict_has(obj: &Object, key: &str) -> bool {
+    matches!(obj, Object::Dict(kv) if kv.iter().any(|(k, _)| *k == Object::Unicode(key.to_string())))
+}
+
+/// Read every tensor of the model state dict in a DUET checkpoint, with its stored key (prefixes kept).
+pub fn read_state_dict(path: &Path) -> Result<Vec<(String, Tensor)>> {
+    let file = std::fs::File::open(path).map_err(|source| PolicyError::Io { path: path.to_path_buf(), source })?;
+    let mut zip = zip::ZipArchive::new(std::io::BufReader::new(file))
+        .map_err(|e| ckpt_err(path, format!("not a torch.save zip archive: {e}")))?;
+    let pkl_name = zip
+        .file_names()
+        .filter_map(|n| n.ok().map(|n| n.into_owned()))
+        .find(|n| n.ends_with("data.pkl"))
+        .ok_or_else(|| ckpt_err(path, "no data.pkl in the archive"))?;
+    let dir_name = std::path::PathBuf::from(pkl_name.trim_end_matches(".pkl"));
+    let obj = {
+        let entry = zip.by_name(&pkl_name).map_err(|e| ckpt_err(path, e.to_string()))?;
+        let mut reader = std::io::BufReader::new(entry);
+        let mut stack = Stack::empty();
+        stack.read_loop(&mut reader).map_err(|e| ckpt_err(path, format!("pickle: {e}")))?;
+        stack.finalize().map_err(|e| ckpt_err(path, format!("pickle: {e}")))?
+    };
+    // Fine-tuned: {'vln_bert': {'state_dict': ..}}; plain: {'state_dict': ..}; pre-training: flat.
+    let state = if dict_has(&obj, "vln_bert") {
+        let inner = dict_get(obj, "vln_bert").map_err(|_| ckpt_err(path, "vln_bert"))?;
+        dict_get(inner, "state_dict").map_err(|_| ckpt_err(path, "ckpt['vln_bert'] has no 'state_dict'"))?
+    } else if dict_has(&obj, "state_dict") {
+        dict_get(obj, "state_dict").map_err(|_| ckpt_err(path, "state_dict"))?
+    } else {
+        obj
+    };
+    let Object::Dict(entries) = state else {
+        return Err(ckpt_err(path, "the state dict is not a dict"));
+    };
+    let mut infos: Vec<TensorInfo> = vec![];
+    for (k, v) in entries {
+        let name = k.clone().unicode().unwrap_or_else(|_| format!("{k:?}"));
+        match v.into_tensor_info(k, &dir_name) {
+            Ok(Some(info)) => infos.push(info),
+            Ok(None) => {}
+            Err(e) => return Err(ckpt_err(path, format!("tensor `{name}`: {e}"))),
+        }
+    }
+    if infos.is_empty() {
+        return Err(ckpt_err(path, "no tensors in the state dict"));
+    }
+    infos
+        .into_iter()
+        .map(|info| {
+            let t = read_tensor(&mut zip, &info).map_err(|m| ckpt_err(path, format!("tensor `{}`: {m}", info.name)))?;
+            Ok((info.name, t))
+        })
+        .collect()
+}
+
+/// Read one tensor's storage and apply its (possibly strided) layout; the result is f32.
+fn read_tensor<R: Read + std::io::Seek>(
+    zip: &mut zip::ZipArchive<R>,
+    info: &TensorInfo,
+) -> std::result::Result<Tensor, String> {
+    let mut bytes = vec![];
+    zip.by_name(&info.path)
+        .map_err(|e| format!("storage {}: {e}", info.path))?
+        .read_to_end(&mut bytes)
+        .map_err(|e| e.to_string())?;
+    let elem = info.dtype.size_in_bytes();
+    if !matches!(info.dtype, DType::F32 | DType::F16 | DType::BF16 | DType::F64) {
+        return Err(format!("dtype {:?} is not a float type", info.dtype));
+    }
+    let n_storage = bytes.len() / elem;
+    let storage = Tensor::from_raw_buffer(&bytes[..n_storage * elem], info.dtype, &[n_storage], &Device::Cpu)
+        .and_then(|t| t.to_dtype(DType::F32))
+        .and_then(|t| t.to_vec1::<f32>())
+        .map_err(|e| e.to_string())?;
+    // candle's pickle reader stores the storage offset in bytes.
+    let offset = info.layout.start_offset() / elem;
+    let dims = info.layout.dims().to_vec();
+    let strides = info.layout.stride().to_vec();
+    let count: usize = dims.iter().product();
+    let mut data = Vec::with_capacity(count);
+    let mut index = vec![0usize; dims.len()];
+    for _ in 0..count {
+        let pos = offset + index.iter().zip(&strides).map(|(i, s)| i * s).sum::<usize>();
+        data.push(
+            *storage
+                .get(pos)
+                .ok_or_else(|| format!("layout reaches element {pos} of a {n_storage}-element storage"))?,
+        );
+        for d in (0..dims.len()).rev() {
+            index[d] += 1;
+            if index[d] < dims[d] {
+                break;
+            }
+            index[d] = 0;
+        }
+    }
+    Tensor::from_vec(data, dims, &Device::Cpu).map_err(|e| e.to_string())
+}
+
+/// DUET's stored key to the model key: strip `module.`, then `vln_bert.` or `bert.`.
+pub fn model_key(stored: &str) -> &str {
+    let k = stored.strip_prefix("module.").unwrap_or(stored);
+    k.strip_prefix("vln_bert.").or_else(|| k.strip_prefix("bert.")).unwrap_or(k)
+}
+
+/// Map a checkpoint to the model's keys and check names and shapes against a model built from `cfg`.
+/// Returns the tensors to write and the dropped pre-training keys.
+pub fn map_to_model(
+    path: &Path,
+    stored: Vec<(String, Tensor)>,
+    cfg: &Config,
+) -> Result<(BTreeMap<String, Tensor>, Vec<String>)> {
+    let expected = expected_keys(|vb| GlocalTextPathNavCMT::load(vb, cfg))?;
+    let mut out = BTreeMap::new();
+    let mut dropped = vec![];
+    for (name, t) in stored {
+        let key = model_key(&name).to_string();
+        match expected.get(&key) {
+            Some(shape) => {
+                if t.dims() != shape.as_slice() {
+                    return Err(PolicyError::WeightShape { key, expected: shape.clone(), found: t.dims().to_vec() });
+                }
+                if out.insert(key.clone(), t).is_some() {
+                    return Err(ckpt_err(path, format!("key `{key}` appears twice after stripping prefixes")));
+                }
+            }
+            None if PRETRAIN_ONLY.iter().any(|p| key.starts_with(p.trim_start_matches('.')) || key.contains(p)) => {
+                dropped.push(name)
+            }
+            None => {
+                return Err(ckpt_err(path, format!("key `{name}` (model key `{key}`) is not a weight of this config")));
+            }
+        }
+    }
+    if let Some(missing) = expected.keys().find(|k| !out.contains_key(*k)) {
+        return Err(PolicyError::MissingWeight { key: missing.clone() });
+    }
+    Ok((out, dropped))
+}
+
+/// Convert `checkpoint` to a flat f32 safetensors file at `out`, with the config JSON in its metadata
+/// under `config`.
+pub fn convert(checkpoint: &Path, out: &Path, cfg: &Config) -> Result<ConvertReport> {
+    cfg.validate()?;
+    let stored = read_state_dict(checkpoint)?;
+    let (tensors, dropped) = map_to_model(checkpoint, stored, cfg)?;
+    let parameters = tensors.values().map(Tensor::elem_count).sum();
+    let mut meta = HashMap::new();
+    meta.insert("config".to_string(), serde_json::to_string(cfg).map_err(|e| PolicyError::Config(e.to_string()))?);
+    meta.insert("format".to_string(), "pt".to_string());
+    safetensors::serialize_to_file(tensors.iter(), Some(meta), out)
+        .map_err(|e| PolicyError::Safetensors { path: out.to_path_buf(), message: e.to_string() })?;
+    Ok(ConvertReport { written: tensors.len(), parameters, dropped })
+}

@@ -1,0 +1,174 @@
+//! Host-side score fusion: DUET's dynamic global/local fusion and SALI's imagination-score fusion.
+//!
+//! Logits are a few dozen floats per step, and the scatter is data dependent, so this runs on the host
+//! in f32 in the same order as DUET's Python loop (`GlocalTextPathNavCMT.forward_navigation_per_step`).
+
+use crate::error::{Result, input_err};
+
+/// The per-sample bookkeeping the fusion needs (one row of the batch).
+#[derive(Debug, Clone, Copy)]
+pub struct FusionMasks<'a> {
+    /// `[Lg]` valid gmap slots (stop + nodes).
+    pub gmap_masks: &'a [bool],
+    /// `[Lg]` visited nodes.
+    pub gmap_visited_masks: &'a [bool],
+    /// `[Lv]` stop + navigable candidates.
+    pub vp_nav_masks: &'a [bool],
+    /// `[Nc]` gmap index of local slot j: -1 = the stop slot (j = 0), -2 = padding.
+    pub vp_cand_gmap_idx: &'a [i64],
+}
+
+/// Logits of one sample after DUET's fusion.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FusedLogits {
+    /// `global_sap_head * w`, -inf at visited and padding slots.
+    pub global_logits: Vec<f32>,
+    /// `local_sap_head * (1 - w)`, -inf outside stop + candidates.
+    pub local_logits: Vec<f32>,
+    /// Action logits over the gmap: index 0 = stop.
+    pub fused_logits: Vec<f32>,
+}
+
+/// DUET's dynamic fusion for one sample. `global_scores [Lg]` and `local_scores [Lv]` are the raw
+/// head outputs, `w` the fusion weight.
+pub fn duet_fusion(global_scores: &[f32], local_scores: &[f32], w: f32, m: FusionMasks<'_>) -> Result<FusedLogits> {
+    let lg = global_scores.len();
+    let lv = local_scores.len();
+    if m.gmap_masks.len() != lg || m.gmap_visited_masks.len() != lg {
+        return Err(input_err(
+            "gmap_masks",
+            format!("length {} / {} != Lg {lg}", m.gmap_masks.len(), m.gmap_visited_masks.len()),
+        ));
+    }
+    if m.vp_nav_masks.len() != lv {
+        return Err(input_err("vp_nav_masks", format!("length {} != Lv {lv}", m.vp_nav_masks.len())));
+    }
+    if m.vp_cand_gmap_idx.len() > lv {
+        return Err(input_err("vp_cand_gmap_idx", format!("length {} > Lv {lv}", m.vp_cand_gmap_idx.len())));
+    }
+    let global_logits: Vec<f32> = (0..lg)
+        .map(|k| if m.gmap_visited_masks[k] || !m.gmap_masks[k] { f32::NEG_INFINITY } else { global_scores[k] * w })
+        .collect();
+    let one_minus_w = 1.0 - w;
+    let local_logits: Vec<f32> =
+        (0..lv).map(|j| if m.vp_nav_masks[j] { local_scores[j] * one_minus_w } else { f32::NEG_INFINITY }).collect();
+    let mut fused = global_logits.clone();
+    if lg > 0 && lv > 0 {
+        fused[0] += local_logits[0];
+    }
+    // Candidates that are visited nodes pool into the back-track logit; the others map to their node.
+    let mut back_track = 0.0f32;
+    let mut by_node: Vec<Option<f32>> = vec![None; lg];
+    for (j, &idx) in m.vp_cand_gmap_idx.iter().enumerate().skip(1) {
+        if idx == -2 {
+            continue;
+        }
+        if idx < 1 || idx as usize >= lg {
+            return Err(input_err("vp_cand_gmap_idx", format!("slot {j}: gmap index {idx} outside 1..{lg}")));
+        }
+        let k = idx as usize;
+        if m.gmap_visited_masks[k] {
+            back_track += local_logits[j];
+        } else {
+            by_node[k] = Some(local_logits[j]);
+        }
+    }
+    for k in 1..lg {
+        if m.gmap_masks[k] && !m.gmap_visited_masks[k] {
+            fused[k] += by_node[k].unwrap_or(back_track);
+        }
+    }
+    Ok(FusedLogits { global_logits, local_logits, fused_logits: fused })
+}
+
+/// SALI's `ŝ(n) = s^r(n) + Σ_{i→n} γ s^i(i)` for one sample, in place on the raw global scores.
+///
+/// `imag_scores [Li]` are the imagination nodes' scores, `nearest_gmap_idx [Li]` the gmap index of each
+/// one's nearest navigable node (-2 = padding), `imag_masks [Li]` the valid imagination slots. Terms are
+/// added in imagination-node order, so the result is deterministic.
+pub fn imagination_fusion(
+    real_scores: &mut [f32],
+    imag_scores: &[f32],
+    nearest_gmap_idx: &[i64],
+    imag_masks: &[bool],
+    gamma: f32,
+) -> Result<()> {
+    let li = imag_scores.len();
+    if nearest_gmap_idx.len() != li || imag_masks.len() != li {
+        return Err(input_err(
+            "imag_nearest_gmap_idx",
+            format!("lengths {} / {} != Li {li}", nearest_gmap_idx.len(), imag_masks.len()),
+        ));
+    }
+    for i in 0..li {
+        if !imag_masks[i] {
+            continue;
+        }
+        let n = nearest_gmap_idx[i];
+        if n < 1 || n as usize >= real_scores.len() {
+            return Err(input_err(
+                "imag_nearest_gmap_idx",
+                format!("imagination node {i}: gmap index {n} outside 1..{}", real_scores.len()),
+            ));
+        }
+        real_scores[n as usize] += gamma * imag_scores[i];
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const NEG: f32 = f32::NEG_INFINITY;
+
+    #[test]
+    fn duet_fusion_hand_case() {
+        // gmap: [stop, A (visited), B, C, pad]; local: [stop, cand->A, cand->B, non-nav view].
+        let g = [1.0, 2.0, 3.0, 4.0, 9.0];
+        let l = [10.0, 20.0, 30.0, 40.0];
+        let w = 0.25;
+        let m = FusionMasks {
+            gmap_masks: &[true, true, true, true, false],
+            gmap_visited_masks: &[false, true, false, false, false],
+            vp_nav_masks: &[true, true, true, false],
+            vp_cand_gmap_idx: &[-1, 1, 2],
+        };
+        let out = duet_fusion(&g, &l, w, m).expect("valid");
+        assert_eq!(out.global_logits, vec![0.25, NEG, 0.75, 1.0, NEG]);
+        assert_eq!(out.local_logits, vec![7.5, 15.0, 22.5, NEG]);
+        // stop: 0.25 + 7.5; B: its candidate 22.5; C (not adjacent): back-track through A = 15.
+        assert_eq!(out.fused_logits, vec![7.75, NEG, 23.25, 16.0, NEG]);
+    }
+
+    #[test]
+    fn duet_fusion_rejects_bad_index() {
+        let m = FusionMasks {
+            gmap_masks: &[true, true],
+            gmap_visited_masks: &[false, false],
+            vp_nav_masks: &[true, true],
+            vp_cand_gmap_idx: &[-1, 7],
+        };
+        let err = duet_fusion(&[0.0, 0.0], &[0.0, 0.0], 0.5, m).expect_err("index 7 is outside");
+        assert!(err.to_string().contains("vp_cand_gmap_idx"), "{err}");
+    }
+
+    #[test]
+    fn imagination_fusion_hand_cases() {
+        // Two imagination nodes near node 2, one near node 3, one padding slot.
+        let mut s = vec![0.5, 1.0, 2.0, -1.0];
+        imagination_fusion(&mut s, &[4.0, -2.0, 8.0, 100.0], &[2, 2, 3, -2], &[true, true, true, false], 0.5)
+            .expect("valid");
+        assert_eq!(s, vec![0.5, 1.0, 2.0 + 2.0 - 1.0, -1.0 + 4.0]);
+
+        // gamma = 0 leaves the real scores unchanged.
+        let mut s0 = vec![0.5, 1.0, 2.0];
+        imagination_fusion(&mut s0, &[4.0], &[1], &[true], 0.0).expect("valid");
+        assert_eq!(s0, vec![0.5, 1.0, 2.0]);
+
+        // An imagination node cannot feed the stop token.
+        let mut s1 = vec![0.5, 1.0];
+        let err = imagination_fusion(&mut s1, &[4.0], &[0], &[true], 0.5).expect_err("stop is not a node");
+        assert!(err.to_string().contains("imagination node 0"), "{err}");
+    }
+}

@@ -1,0 +1,8 @@
+//! Integration tests of sali-policy (one binary; each module is one area).
+
+mod common;
+mod convert;
+mod loading;
+mod parity;
+mod sali;
+mod tokenizer;
