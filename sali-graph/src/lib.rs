@@ -1,1 +1,60 @@
 //! SALI's hybrid real/imagined topological memory on top of an exact port of DUET's graph map.
+//!
+//! The real part ([`GraphMap`], [`FloydGraph`]) is DUET's agent-side graph memory, ported literally
+//! (cshizhe/VLN-DUET 93e8b23, `map_nav_src/models/graph_utils.py` and the bookkeeping of
+//! `r2r/agent.py`): nodes in insertion order, incremental shortest paths relaxed only through visited
+//! nodes with DUET's 95959595 "unknown" distance, node embeddings, step ids and `pos7` position
+//! features. The imagination part ([`Imagination`]) adds SALI's imagination nodes (paper §3.1.1):
+//! parents and Euclidean edges, pruning by `cos(f_i, f_j) - MSE(p_i, p_j)`, a cap N̄, and the nearest
+//! navigable node of each. [`build_policy_inputs`] turns a batch of memories into the padded tensors
+//! the policy reads (DUET_SPEC §7.1 names, shapes and orders, plus the imagination inputs).
+//!
+//! It does no IO and runs no network: node embeddings come from the caller (the policy's panorama
+//! encoder), imagined panoramas are opaque [`PanoramaHandle`]s, and tensors are plain
+//! [`HostTensor`]s so this crate does not depend on candle.
+//!
+//! ```
+//! use sali_graph::{Candidate, HybridMemory, MemoryConfig, Observation, PanoramaTokens, SampleInput};
+//!
+//! let obs = Observation {
+//!     viewpoint: "A".into(),
+//!     position_in_world: [0.0, 0.0, 0.0],
+//!     heading: 0.0,
+//!     elevation: 0.0,
+//!     candidates: vec![Candidate { viewpoint_id: "B".into(), position_in_world: [0.0, 2.0, 0.0] }],
+//! };
+//! let mut memory = HybridMemory::new("A", MemoryConfig::default())?;
+//! memory.update_graph(&obs)?;
+//! let embeds = vec![0.5f32; 3 * 4]; // 3 panorama tokens of size 4, candidate B first
+//! let pano = PanoramaTokens { embeds: &embeds, dim: 4, view_lens: 3, obj_lens: 0 };
+//! memory.record_step(0, &obs, &pano)?;
+//! let inputs = sali_graph::build_policy_inputs(&[SampleInput { memory: &memory, observation: &obs, panorama: pano }])?;
+//! assert_eq!(inputs.gmap_vpids[0], vec![None, Some("A".to_string()), Some("B".to_string())]);
+//! assert_eq!(inputs.gmap_pair_dists.get(&[0, 1, 2]), Some(2.0));
+//! # Ok::<(), sali_graph::GraphError>(())
+//! ```
+
+pub mod error;
+pub mod export;
+pub mod floyd;
+pub mod graph_map;
+pub mod imagination;
+pub mod inputs;
+pub mod memory;
+pub mod observation;
+pub mod pos;
+pub mod tensor;
+
+pub use error::{GraphError, Result};
+pub use export::{ExportConfig, MemorySnapshot};
+pub use floyd::{FloydGraph, UNKNOWN_DISTANCE};
+pub use graph_map::{GraphMap, RealNodeId};
+pub use imagination::{
+    Imagination, ImagineOutcome, ImaginedAttachment, ImaginedId, ImaginedNode, ImaginedNodeSpec, NodeKind, NodeRef,
+    PanoramaHandle, PruningConfig,
+};
+pub use inputs::{PolicyInputs, SampleInput, build_policy_inputs};
+pub use memory::{HybridMemory, MemoryConfig};
+pub use observation::{Candidate, Observation, PanoramaTokens};
+pub use pos::{POS_DIM, STOP_POS_FTS, pos_fts_row};
+pub use tensor::HostTensor;
