@@ -125,7 +125,7 @@ impl Config {
         if self.hidden_act != "gelu" {
             return bad(format!("hidden_act {:?}: only \"gelu\" (erf) is supported", self.hidden_act));
         }
-        if self.num_attention_heads == 0 || self.hidden_size % self.num_attention_heads != 0 {
+        if self.num_attention_heads == 0 || !self.hidden_size.is_multiple_of(self.num_attention_heads) {
             return bad(format!(
                 "hidden_size {} is not a multiple of num_attention_heads {}",
                 self.hidden_size, self.num_attention_heads

@@ -111,10 +111,10 @@ pub fn compare(ours: &Tensor, theirs: &Tensor, rows: Option<&Tensor>) -> Result<
     };
     let (mut max, mut mismatches) = (0.0f32, 0usize);
     for (i, (&x, &y)) in a.iter().zip(&b).enumerate() {
-        if let Some(v) = &valid {
-            if v.get(i / row_len).copied().unwrap_or(0) == 0 {
-                continue;
-            }
+        if let Some(v) = &valid
+            && v.get(i / row_len).copied().unwrap_or(0) == 0
+        {
+            continue;
         }
         match (x.is_finite(), y.is_finite()) {
             (true, true) => max = max.max((x - y).abs()),

@@ -51,12 +51,11 @@ impl TensorFile {
     pub fn step_prefixes(&self) -> Vec<String> {
         let mut steps = BTreeSet::new();
         for name in self.tensors.keys() {
-            if let Some(rest) = name.strip_prefix('t') {
-                if let Some((num, _)) = rest.split_once('.') {
-                    if let Ok(n) = num.parse::<usize>() {
-                        steps.insert(n);
-                    }
-                }
+            if let Some(rest) = name.strip_prefix('t')
+                && let Some((num, _)) = rest.split_once('.')
+                && let Ok(n) = num.parse::<usize>()
+            {
+                steps.insert(n);
             }
         }
         if steps.is_empty() { vec![String::new()] } else { steps.into_iter().map(|n| format!("t{n}.")).collect() }

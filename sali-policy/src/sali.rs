@@ -97,10 +97,10 @@ impl SaliPolicy {
     /// `imagination_fuse_linear.*`.
     pub fn load(vb: Vb, cfg: &Config, sali: SaliConfig) -> Result<Self> {
         let (d, eps) = (cfg.hidden_size, cfg.layer_norm_eps);
-        if let Gamma::Fixed(g) = sali.gamma {
-            if !(0.0..=1.0).contains(&g) {
-                return Err(crate::PolicyError::Config(format!("fixed gamma {g} outside [0, 1]")));
-            }
+        if let Gamma::Fixed(g) = sali.gamma
+            && !(0.0..=1.0).contains(&g)
+        {
+            return Err(crate::PolicyError::Config(format!("fixed gamma {g} outside [0, 1]")));
         }
         Ok(Self {
             duet: GlocalTextPathNavCMT::load(vb.clone(), cfg)?,

@@ -29,7 +29,7 @@ enum Source {
     Mmap(Box<MmapedSafetensors>, PathBuf),
     Map(HashMap<String, Tensor>),
     Random {
-        rng: RefCell<ChaCha8Rng>,
+        rng: Box<RefCell<ChaCha8Rng>>,
         std: f32,
     },
     /// Zero-cost broadcast zeros: only the key names and shapes matter.
@@ -82,7 +82,7 @@ impl Weights {
     /// Matrices are normal(0, `std`), LayerNorm gains 1, biases 0. Values depend only on the seed and
     /// on the order the model loads its keys, which is fixed by the code.
     pub fn random(seed: u64, std: f32, device: &Device) -> Self {
-        Self::new(Source::Random { rng: RefCell::new(ChaCha8Rng::seed_from_u64(seed)), std }, device)
+        Self::new(Source::Random { rng: Box::new(RefCell::new(ChaCha8Rng::seed_from_u64(seed))), std }, device)
     }
 
     fn new(source: Source, device: &Device) -> Self {
