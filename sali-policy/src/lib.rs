@@ -27,6 +27,7 @@ pub mod panorama;
 pub mod parity;
 pub mod reference;
 pub mod sali;
+pub mod synthetic;
 pub mod tokenizer;
 pub mod weights;
 
