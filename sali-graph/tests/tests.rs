@@ -4,3 +4,15 @@ mod common;
 
 // Exactness: replaying DUET's recorded rollouts reproduces its graph-side tensors.
 mod reference;
+
+// Imagination nodes on a hand-checked world: pruning outcomes, cap, distances, inputs.
+mod imagination;
+
+// Bad input: typed errors naming the item.
+mod errors;
+
+// JSON export and round trip.
+mod export;
+
+// Property tests: cap, action targets, merge kinds, symmetric distances, real part untouched.
+mod invariants;

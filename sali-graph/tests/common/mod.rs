@@ -1,5 +1,7 @@
 //! Test helpers: where `/work/shared` is, skipping when it is absent, reading reference tensors.
 
+pub mod world;
+
 use std::path::PathBuf;
 
 use safetensors::{Dtype, SafeTensors};
