@@ -250,6 +250,11 @@ impl GraphMap {
         Ok(out)
     }
 
+    /// The un-normalised embedding sum (cosine similarity does not need the division).
+    pub(crate) fn embed_sum(&self, node: RealNodeId) -> Option<&[f32]> {
+        self.embeds.get(node.0)?.as_ref().map(|e| e.sum.as_slice())
+    }
+
     /// How many panorama tokens the node's embedding averages (1 for visited nodes).
     pub fn embed_count(&self, node: RealNodeId) -> Option<u32> {
         self.embeds.get(node.0)?.as_ref().map(|e| e.count)

@@ -277,8 +277,10 @@ fn fill_imagination(
     for (k, &n) in order.iter().enumerate() {
         slot_of[n.0] = k + 1;
     }
+    let navigable = memory.action_targets();
+    let chains = ids.iter().map(|&id| memory.chain(NodeRef::Imagined(id))).collect::<Result<Vec<_>>>()?;
+    let floyd = graph.floyd();
     for (m, node) in memory.imagination().nodes().enumerate() {
-        let me = NodeRef::Imagined(node.id);
         if node.feature.len() != dim {
             return Err(GraphError::DimensionMismatch {
                 what: "imagined feature",
@@ -289,19 +291,27 @@ fn fill_imagination(
         }
         out.imag_img_embeds.row_mut(&[b, m]).copy_from_slice(&node.feature);
         out.imag_masks.data[b * li + m] = 1;
-        let (d_cur, steps_cur) = memory.hybrid_distance(NodeRef::Real(cur), me)?;
-        let row = pos_fts_row(cur_position, node.position_in_world, obs.heading, obs.elevation, d_cur, steps_cur);
+        let chain = &chains[m];
+        let (up_dist, up_steps) = chain.to_root();
+        // From a real node x the hybrid path goes x -> root (FloydGraph) -> up the tree.
+        let via_root = |x: RealNodeId| {
+            let d = floyd.distance(chain.root.0, x.0);
+            if d >= UNKNOWN_DISTANCE { UNKNOWN_DISTANCE } else { up_dist + d }
+        };
+        let steps_cur = up_steps + graph.path_len(cur, chain.root)?;
+        let row =
+            pos_fts_row(cur_position, node.position_in_world, obs.heading, obs.elevation, via_root(cur), steps_cur);
         out.imag_pos_fts.row_mut(&[b, m]).copy_from_slice(&row);
-        for (m2, &other) in ids.iter().enumerate().skip(m + 1) {
-            let (d, _) = memory.hybrid_distance(me, NodeRef::Imagined(other))?;
+        for (m2, other) in chains.iter().enumerate().skip(m + 1) {
+            let (d, _) = memory.chain_distance(chain, other, false)?;
             out.imag_pair_dists.data[(b * li + m) * li + m2] = d as f32;
             out.imag_pair_dists.data[(b * li + m2) * li + m] = d as f32;
         }
+        let gmap_row = (b * li + m) * lg;
         for (k, &n) in order.iter().enumerate() {
-            let (d, _) = memory.hybrid_distance(me, NodeRef::Real(n))?;
-            out.imag_gmap_dists.data[(b * li + m) * lg + k + 1] = d.min(UNKNOWN_DISTANCE) as f32;
+            out.imag_gmap_dists.data[gmap_row + k + 1] = via_root(n) as f32;
         }
-        let nearest = memory.nearest_navigable(node.id)?;
+        let nearest = memory.nearest_of(node.position_in_world, &navigable)?;
         out.imag_nearest_gmap_idx.data[b * li + m] = nearest.map_or(IDX_NONE, |n| slot_of[n.0] as i64);
     }
     out.imag_ids.push(ids);

@@ -31,10 +31,25 @@ pub struct HybridMemory {
 
 /// One step of an ancestry walk: a node, and the distance and edge count from the walk's start.
 #[derive(Debug, Clone, Copy)]
-struct Ancestor {
+pub(crate) struct Ancestor {
     node: NodeRef,
     dist: f64,
     steps: usize,
+}
+
+/// A node's way up to the real node its imagination tree hangs from.
+#[derive(Debug, Clone)]
+pub(crate) struct Chain {
+    links: Vec<Ancestor>,
+    pub(crate) root: RealNodeId,
+}
+
+impl Chain {
+    /// Distance and edge count from the node to its root.
+    pub(crate) fn to_root(&self) -> (f64, usize) {
+        let last = self.links[self.links.len() - 1];
+        (last.dist, last.steps)
+    }
 }
 
 impl HybridMemory {
@@ -188,19 +203,16 @@ impl HybridMemory {
                 best = Some((node, c));
             }
         };
-        let mut embed = vec![0.0; spec.feature.len()];
         for i in 0..self.graph.len() {
             let n = RealNodeId(i);
-            if self.graph.embed_count(n).is_none() {
-                continue; // never embedded: nothing to compare with
-            }
             let position = self.graph.position(n)?;
             match self.imagination.attachment(n) {
                 Some(att) => consider(NodeRef::Real(n), &att.feature, position),
-                None => {
-                    self.graph.node_embed_into(n, &mut embed)?;
-                    consider(NodeRef::Real(n), &embed, position);
-                }
+                // The sum points where the mean does: same cosine, no division.
+                None => match self.graph.embed_sum(n) {
+                    Some(sum) => consider(NodeRef::Real(n), sum, position),
+                    None => continue, // never embedded: nothing to compare with
+                },
             }
         }
         for node in self.imagination.nodes() {
@@ -286,8 +298,13 @@ impl HybridMemory {
     /// score; `None` when no node is navigable. Ties go to the earlier node.
     pub fn nearest_navigable(&self, id: ImaginedId) -> Result<Option<RealNodeId>> {
         let p = self.imagination.get(id)?.position_in_world;
+        self.nearest_of(p, &self.action_targets())
+    }
+
+    /// The node of `candidates` nearest to `p` (first on ties).
+    pub(crate) fn nearest_of(&self, p: [f64; 3], candidates: &[RealNodeId]) -> Result<Option<RealNodeId>> {
         let mut best: Option<(RealNodeId, f64)> = None;
-        for n in self.action_targets() {
+        for &n in candidates {
             let d = euclidean(p, self.graph.position(n)?);
             if best.is_none_or(|(_, bd)| d < bd) {
                 best = Some((n, d));
@@ -296,43 +313,48 @@ impl HybridMemory {
         Ok(best.map(|(n, _)| n))
     }
 
-    /// The chain from an imagination node up to its real root, with cumulative edge lengths.
-    fn ancestry(&self, id: ImaginedId) -> Result<(Vec<Ancestor>, RealNodeId)> {
-        let mut out = vec![Ancestor { node: NodeRef::Imagined(id), dist: 0.0, steps: 0 }];
-        let mut cur = self.imagination.get(id)?;
+    /// The chain from a node up to its real root, with cumulative edge lengths.
+    pub(crate) fn chain(&self, node: NodeRef) -> Result<Chain> {
+        let mut links = vec![Ancestor { node, dist: 0.0, steps: 0 }];
+        let mut cur = match node {
+            NodeRef::Real(root) => {
+                self.graph.viewpoint(root)?;
+                return Ok(Chain { links, root });
+            }
+            NodeRef::Imagined(id) => self.imagination.get(id)?,
+        };
         loop {
-            let last = out[out.len() - 1];
-            out.push(Ancestor { node: cur.parent, dist: last.dist + cur.edge_to_parent, steps: last.steps + 1 });
+            let last = links[links.len() - 1];
+            links.push(Ancestor { node: cur.parent, dist: last.dist + cur.edge_to_parent, steps: last.steps + 1 });
             match cur.parent {
-                NodeRef::Real(root) => return Ok((out, root)),
+                NodeRef::Real(root) => return Ok(Chain { links, root }),
                 // Parents are older than their children, so this walk ends.
                 NodeRef::Imagined(p) => cur = self.imagination.get(p)?,
             }
         }
     }
 
+    /// Hybrid distance between two chained nodes; the edge count only when `count_steps`.
+    pub(crate) fn chain_distance(&self, a: &Chain, b: &Chain, count_steps: bool) -> Result<(f64, usize)> {
+        // A common ancestor (the tree path) is the only way between two nodes of one tree.
+        for x in &a.links {
+            if let Some(y) = b.links.iter().find(|y| y.node == x.node) {
+                return Ok((x.dist + y.dist, x.steps + y.steps));
+            }
+        }
+        let (ra, rb) = (a.links[a.links.len() - 1], b.links[b.links.len() - 1]);
+        let d = self.graph.distance(a.root, b.root)?;
+        if d >= UNKNOWN_DISTANCE {
+            return Ok((UNKNOWN_DISTANCE, ra.steps + rb.steps + 1));
+        }
+        let steps = if count_steps { ra.steps + self.graph.path_len(a.root, b.root)? + rb.steps } else { 0 };
+        Ok((ra.dist + d + rb.dist, steps))
+    }
+
     /// Distance and edge count over the hybrid graph: FloydGraph distances between real nodes
     /// (DUET's values, unknown = 95959595) plus the Euclidean parent edges of imagination nodes.
     /// A pair with no known real connection reads as [`UNKNOWN_DISTANCE`].
     pub fn hybrid_distance(&self, a: NodeRef, b: NodeRef) -> Result<(f64, usize)> {
-        let chain = |n: NodeRef| -> Result<(Vec<Ancestor>, RealNodeId)> {
-            match n {
-                NodeRef::Real(r) => Ok((vec![Ancestor { node: n, dist: 0.0, steps: 0 }], r)),
-                NodeRef::Imagined(id) => self.ancestry(id),
-            }
-        };
-        let ((ca, na), (cb, nb)) = (chain(a)?, chain(b)?);
-        // A common ancestor (the tree path) is the only way between two nodes of one tree.
-        for x in &ca {
-            if let Some(y) = cb.iter().find(|y| y.node == x.node) {
-                return Ok((x.dist + y.dist, x.steps + y.steps));
-            }
-        }
-        let (ra, rb) = (ca[ca.len() - 1], cb[cb.len() - 1]);
-        let d = self.graph.distance(na, nb)?;
-        if d >= UNKNOWN_DISTANCE {
-            return Ok((UNKNOWN_DISTANCE, ra.steps + rb.steps + 1));
-        }
-        Ok((ra.dist + d + rb.dist, ra.steps + self.graph.path_len(na, nb)? + rb.steps))
+        self.chain_distance(&self.chain(a)?, &self.chain(b)?, true)
     }
 }

@@ -141,7 +141,21 @@ fn check_inputs(p: &PolicyInputs, memory: &HybridMemory) {
     for vp in p.gmap_vpids[0].iter().flatten() {
         memory.graph().node(vp).expect("gmap slots hold real viewpoints only");
     }
+    let ids = &p.imag_ids[0];
     for m in 0..li {
+        let me = NodeRef::Imagined(ids[m]);
+        // The input builder's fast path agrees with the memory's reference query.
+        for (k, vp) in p.gmap_vpids[0].iter().enumerate().skip(1) {
+            let node = memory.graph().node(vp.as_deref().expect("vp")).expect("node");
+            let (d, _) = memory.hybrid_distance(me, NodeRef::Real(node)).expect("distance");
+            assert_eq!(p.imag_gmap_dists.data[m * lg + k], d as f32);
+        }
+        for (m2, &other) in ids.iter().enumerate() {
+            if m2 != m {
+                let (d, _) = memory.hybrid_distance(me, NodeRef::Imagined(other)).expect("distance");
+                assert_eq!(p.imag_pair_dists.data[m * li + m2], d as f32);
+            }
+        }
         let k = p.imag_nearest_gmap_idx.data[m];
         if k == -1 {
             assert!(memory.action_targets().is_empty());
