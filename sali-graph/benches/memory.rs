@@ -16,6 +16,8 @@ use sali_graph::{
     PruningConfig, SampleInput, build_policy_inputs,
 };
 
+// Shared with the property tests; each side uses part of it.
+#[allow(dead_code)]
 #[path = "../tests/common/world.rs"]
 mod world;
 

@@ -1,5 +1,7 @@
 //! Test helpers: where `/work/shared` is, skipping when it is absent, reading reference tensors.
 
+// Shared with the benchmark; each side uses part of it.
+#[allow(dead_code)]
 pub mod world;
 
 use std::path::PathBuf;

@@ -45,7 +45,6 @@ impl World {
     }
 
     /// A `side` x `side` lattice 2 m apart with jitter, 4-connected (Matterport-like spacing).
-    #[allow(dead_code)] // used by the benchmark, which includes this file
     pub fn grid(rng: &mut ChaCha8Rng, side: usize) -> Self {
         let mut positions = Vec::with_capacity(side * side);
         for r in 0..side {
