@@ -96,6 +96,12 @@ pub enum GraphError {
         /// What is wrong.
         reason: String,
     },
+    /// A deserialised memory whose parts do not fit together.
+    #[error("corrupt memory: {reason}")]
+    CorruptMemory {
+        /// What does not fit.
+        reason: String,
+    },
     /// JSON (de)serialisation of the memory failed.
     #[error("memory JSON: {reason}")]
     Serialization {

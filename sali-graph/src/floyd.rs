@@ -94,6 +94,15 @@ impl FloydGraph {
         self.visited[k] = true;
     }
 
+    /// Whether the tables are square and every intermediate is a node (checked after deserialising).
+    pub(crate) fn is_consistent(&self) -> bool {
+        let n = self.dist.len();
+        self.via.len() == n
+            && self.visited.len() == n
+            && self.dist.iter().all(|row| row.len() == n)
+            && self.via.iter().all(|row| row.len() == n && row.iter().flatten().all(|&k| (k as usize) < n))
+    }
+
     /// Whether `k` was relaxed through (DUET's `visited`).
     pub fn visited(&self, k: usize) -> bool {
         self.visited.get(k).copied().unwrap_or(false)

@@ -28,6 +28,7 @@ struct NodeEmbed {
 
 /// The real (observed) topological map, exactly as DUET keeps it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "GraphMapRepr")]
 pub struct GraphMap {
     start_vp: String,
     ids: Vec<String>,
@@ -44,6 +45,70 @@ pub struct GraphMap {
     edges: Vec<(usize, usize, f64)>,
     current: Option<usize>,
     embed_dim: Option<usize>,
+}
+
+/// The serialised form of [`GraphMap`], checked before it becomes one.
+#[derive(Deserialize)]
+struct GraphMapRepr {
+    start_vp: String,
+    ids: Vec<String>,
+    positions: Vec<[f64; 3]>,
+    floyd: FloydGraph,
+    embeds: Vec<Option<NodeEmbed>>,
+    step_ids: Vec<Option<i64>>,
+    stop_probs: Vec<Option<f32>>,
+    stop_order: Vec<usize>,
+    edges: Vec<(usize, usize, f64)>,
+    current: Option<usize>,
+    embed_dim: Option<usize>,
+}
+
+impl TryFrom<GraphMapRepr> for GraphMap {
+    type Error = GraphError;
+
+    fn try_from(r: GraphMapRepr) -> Result<Self> {
+        let n = r.ids.len();
+        let corrupt = |reason: String| Err(GraphError::CorruptMemory { reason });
+        if [r.positions.len(), r.embeds.len(), r.step_ids.len(), r.stop_probs.len(), r.floyd.len()]
+            .iter()
+            .any(|&len| len != n)
+        {
+            return corrupt(format!("per-node tables do not all have {n} entries"));
+        }
+        if !r.floyd.is_consistent() {
+            return corrupt("FloydGraph tables are not square or point outside the map".into());
+        }
+        let in_range = |i: usize| i < n;
+        if !r.stop_order.iter().all(|&i| in_range(i))
+            || !r.edges.iter().all(|&(a, b, _)| in_range(a) && in_range(b))
+            || !r.current.is_none_or(in_range)
+        {
+            return corrupt("a node index points outside the map".into());
+        }
+        let dim_ok = |e: &Option<NodeEmbed>| e.as_ref().is_none_or(|e| Some(e.sum.len()) == r.embed_dim && e.count > 0);
+        if !r.embeds.iter().all(dim_ok) {
+            return corrupt("a node embedding does not match the embedding size".into());
+        }
+        let mut map = Self {
+            start_vp: r.start_vp,
+            ids: r.ids,
+            index: HashMap::new(),
+            positions: r.positions,
+            floyd: r.floyd,
+            embeds: r.embeds,
+            step_ids: r.step_ids,
+            stop_probs: r.stop_probs,
+            stop_order: r.stop_order,
+            edges: r.edges,
+            current: r.current,
+            embed_dim: r.embed_dim,
+        };
+        map.index = map.ids.iter().enumerate().map(|(i, id)| (id.clone(), i)).collect();
+        if map.index.len() != n {
+            return corrupt("a viewpoint id appears twice".into());
+        }
+        Ok(map)
+    }
 }
 
 impl GraphMap {
@@ -63,11 +128,6 @@ impl GraphMap {
             current: None,
             embed_dim: None,
         }
-    }
-
-    /// Rebuilds the id lookup after deserialisation.
-    pub(crate) fn rebuild_index(&mut self) {
-        self.index = self.ids.iter().enumerate().map(|(i, id)| (id.clone(), i)).collect();
     }
 
     /// The episode's start viewpoint.
@@ -169,9 +229,9 @@ impl GraphMap {
         for cand in &obs.candidates {
             let j = self.insert_node(&cand.viewpoint_id, cand.position_in_world);
             let dist = euclidean(obs.position_in_world, cand.position_in_world);
-            let known = self.floyd.distance(cur, j) < crate::floyd::UNKNOWN_DISTANCE
-                || self.edges.iter().any(|&(a, b, _)| (a, b) == (cur, j) || (a, b) == (j, cur));
-            if !known {
+            // A pair can be known through a relaxed path and still get its first direct edge now.
+            let seen = self.edges.iter().any(|&(a, b, _)| (a, b) == (cur, j) || (a, b) == (j, cur));
+            if !seen {
                 self.edges.push((cur, j, dist));
             }
             self.floyd.add_edge(cur, j, dist);

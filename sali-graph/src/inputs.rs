@@ -317,3 +317,47 @@ fn fill_imagination(
     out.imag_ids.push(ids);
     Ok(())
 }
+
+impl PolicyInputs {
+    /// One `[B, Lg + Li, Lg + Li]` f32 distance matrix over the hybrid graph, for a GASA layer that
+    /// attends over real and imagination nodes together: gmap slots first (`gmap_pair_dists`),
+    /// then imagination slots (`imag_gmap_dists` and its transpose, `imag_pair_dists`).
+    pub fn hybrid_pair_dists(&self) -> HostTensor<f32> {
+        let (batch, lg) = (self.gmap_masks.shape[0], self.gmap_masks.shape[1]);
+        let li = self.imag_masks.shape[1];
+        let lh = lg + li;
+        let mut out = HostTensor::full(&[batch, lh, lh], 0.0f32);
+        for b in 0..batch {
+            let at = |i: usize, j: usize| (b * lh + i) * lh + j;
+            for i in 0..lg {
+                for j in 0..lg {
+                    out.data[at(i, j)] = self.gmap_pair_dists.data[(b * lg + i) * lg + j];
+                }
+            }
+            for m in 0..li {
+                for k in 0..lg {
+                    let d = self.imag_gmap_dists.data[(b * li + m) * lg + k];
+                    out.data[at(lg + m, k)] = d;
+                    out.data[at(k, lg + m)] = d;
+                }
+                for m2 in 0..li {
+                    out.data[at(lg + m, lg + m2)] = self.imag_pair_dists.data[(b * li + m) * li + m2];
+                }
+            }
+        }
+        out
+    }
+
+    /// `[B, Lg + Li]` u8 validity in the order of [`PolicyInputs::hybrid_pair_dists`].
+    pub fn hybrid_masks(&self) -> HostTensor<u8> {
+        let (batch, lg) = (self.gmap_masks.shape[0], self.gmap_masks.shape[1]);
+        let li = self.imag_masks.shape[1];
+        let mut out = HostTensor::full(&[batch, lg + li], 0u8);
+        for b in 0..batch {
+            let row = &mut out.data[b * (lg + li)..(b + 1) * (lg + li)];
+            row[..lg].copy_from_slice(&self.gmap_masks.data[b * lg..(b + 1) * lg]);
+            row[lg..].copy_from_slice(&self.imag_masks.data[b * li..(b + 1) * li]);
+        }
+        out
+    }
+}

@@ -59,16 +59,48 @@ impl HybridMemory {
         Ok(Self { graph: GraphMap::new(start_vp), imagination: Imagination::default(), config })
     }
 
-    /// Reads a memory from the JSON [`HybridMemory::to_json`] wrote.
-    pub fn from_json(json: &str) -> std::result::Result<Self, serde_json::Error> {
-        let mut memory: Self = serde_json::from_str(json)?;
-        memory.graph.rebuild_index();
+    /// Reads a memory from the JSON [`HybridMemory::to_json`] wrote, checking that it fits together.
+    ///
+    /// Inconsistent imagination data gives [`GraphError::CorruptMemory`]; an inconsistent graph part
+    /// is refused while serde reads it, as [`GraphError::Serialization`] with a "corrupt memory" reason.
+    pub fn from_json(json: &str) -> Result<Self> {
+        let memory: Self =
+            serde_json::from_str(json).map_err(|e| GraphError::Serialization { reason: e.to_string() })?;
+        memory.config.pruning.validate()?;
+        memory.check_imagination()?;
         Ok(memory)
     }
 
+    /// Parents exist and are older than their children (so ancestry walks end), features fit.
+    fn check_imagination(&self) -> Result<()> {
+        let corrupt = |reason: String| Err(GraphError::CorruptMemory { reason });
+        for (&id, node) in &self.imagination.nodes {
+            if node.id != id || id.0 >= self.imagination.next_id {
+                return corrupt(format!("imagined node {} is filed under a wrong id", id.0));
+            }
+            let parent_ok = match node.parent {
+                NodeRef::Real(p) => p.0 < self.graph.len(),
+                NodeRef::Imagined(p) => p < id && self.imagination.nodes.contains_key(&p),
+            };
+            if !parent_ok {
+                return corrupt(format!("imagined node {} has no valid parent", id.0));
+            }
+            if self.feature_dim().is_some_and(|d| d != node.feature.len()) {
+                return corrupt(format!("imagined node {} has a feature of the wrong size", id.0));
+            }
+        }
+        if let Some((n, _)) = self.imagination.attachments.iter().find(|(n, _)| n.0 >= self.graph.len()) {
+            return corrupt(format!("an attachment points at missing real node {}", n.0));
+        }
+        if self.imagination.len() > self.config.pruning.max_imagined {
+            return corrupt("more imagination nodes than max_imagined".into());
+        }
+        Ok(())
+    }
+
     /// The whole memory as JSON (lossless; see [`crate::export`] for the picture-oriented snapshot).
-    pub fn to_json(&self) -> std::result::Result<String, serde_json::Error> {
-        serde_json::to_string(self)
+    pub fn to_json(&self) -> Result<String> {
+        serde_json::to_string(self).map_err(|e| GraphError::Serialization { reason: e.to_string() })
     }
 
     /// The real part.
@@ -328,7 +360,7 @@ impl HybridMemory {
             links.push(Ancestor { node: cur.parent, dist: last.dist + cur.edge_to_parent, steps: last.steps + 1 });
             match cur.parent {
                 NodeRef::Real(root) => return Ok(Chain { links, root }),
-                // Parents are older than their children, so this walk ends.
+                // Parents are older than their children (checked on load), so this walk ends.
                 NodeRef::Imagined(p) => cur = self.imagination.get(p)?,
             }
         }

@@ -137,8 +137,60 @@ fn bad_imagination_proposals() {
 fn bad_configuration_and_json() {
     let config = MemoryConfig { pruning: PruningConfig { merge_threshold: f64::NAN, max_imagined: 4 } };
     assert!(matches!(HybridMemory::new("A", config), Err(GraphError::InvalidConfig { .. })));
-    assert!(HybridMemory::from_json("{\"graph\": 3}").is_err());
-    assert!(HybridMemory::from_json("not json").is_err());
+    assert!(matches!(HybridMemory::from_json("{\"graph\": 3}"), Err(GraphError::Serialization { .. })));
+    assert!(matches!(HybridMemory::from_json("not json"), Err(GraphError::Serialization { .. })));
+}
+
+/// Edits one field of a valid memory's JSON and loads it.
+fn corrupted(edit: impl FnOnce(&mut serde_json::Value)) -> sali_graph::Result<HybridMemory> {
+    let mut m = memory_at_a(PruningConfig::default());
+    let b = NodeRef::Real(m.graph().node("B").expect("B"));
+    m.imagine(ImaginedNodeSpec {
+        parent: b,
+        position_in_world: [0.0, 3.5, 0.0],
+        feature: vec![0.0, 1.0],
+        panorama: PanoramaHandle(0),
+    })
+    .expect("imagine");
+    let mut json: serde_json::Value = serde_json::from_str(&m.to_json().expect("to_json")).expect("json");
+    edit(&mut json);
+    HybridMemory::from_json(&json.to_string())
+}
+
+#[test]
+fn corrupt_memory_json_is_refused() {
+    assert!(corrupted(|_| {}).is_ok(), "the untouched JSON loads");
+    let cases: Vec<(&str, Box<dyn FnOnce(&mut serde_json::Value)>)> = vec![
+        (
+            "missing position",
+            Box::new(|j| {
+                j["graph"]["positions"].as_array_mut().expect("positions").pop();
+            }),
+        ),
+        ("duplicate id", Box::new(|j| j["graph"]["ids"][1] = "A".into())),
+        ("edge out of range", Box::new(|j| j["graph"]["edges"][0][1] = 9.into())),
+        (
+            "ragged floyd",
+            Box::new(|j| {
+                j["graph"]["floyd"]["dist"][0].as_array_mut().expect("row").pop();
+            }),
+        ),
+        (
+            "imagined parent from the future",
+            Box::new(|j| {
+                j["imagination"]["nodes"]["0"]["parent"] = serde_json::json!({"Imagined": 5});
+            }),
+        ),
+        ("cap exceeded", Box::new(|j| j["config"]["pruning"]["max_imagined"] = 0.into())),
+    ];
+    for (what, edit) in cases {
+        // The graph part is checked while serde reads it, so its complaint arrives through serde.
+        match corrupted(edit) {
+            Err(GraphError::CorruptMemory { .. }) => {}
+            Err(GraphError::Serialization { reason }) if reason.starts_with("corrupt memory") => {}
+            other => panic!("{what}: {other:?}"),
+        }
+    }
 }
 
 #[test]

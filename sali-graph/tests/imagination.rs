@@ -160,6 +160,17 @@ fn hybrid_distances_and_policy_inputs() {
     // gmap order [stop, A, B]: stop column 0, then hybrid distances to A and B.
     assert_eq!(inputs.imag_gmap_dists.data, vec![0.0, 3.5, 1.5, 0.0, 4.5, 2.5]);
     assert_eq!(inputs.imag_nearest_gmap_idx.data, vec![2, 2]);
+    // Joint order [stop, A, B, I0, I1]; A - B is 2 m.
+    #[rustfmt::skip]
+    let joint = vec![
+        0.0, 0.0, 0.0, 0.0, 0.0,
+        0.0, 0.0, 2.0, 3.5, 4.5,
+        0.0, 2.0, 0.0, 1.5, 2.5,
+        0.0, 3.5, 1.5, 0.0, 1.0,
+        0.0, 4.5, 2.5, 1.0, 0.0,
+    ];
+    assert_eq!(inputs.hybrid_pair_dists().data, joint);
+    assert_eq!(inputs.hybrid_masks().data, vec![1, 1, 1, 1, 1]);
     let row1 = &inputs.imag_pos_fts.data[7..14];
     let h = (1.0f64 / 3.5f64.hypot(1.0)).asin() as f32;
     let expect = [h.sin(), h.cos(), 0.0, 1.0, (3.5f64.hypot(1.0) / 30.0) as f32, (4.5 / 30.0) as f32, 0.3];
