@@ -160,7 +160,8 @@ fn corrupted(edit: impl FnOnce(&mut serde_json::Value)) -> sali_graph::Result<Hy
 #[test]
 fn corrupt_memory_json_is_refused() {
     assert!(corrupted(|_| {}).is_ok(), "the untouched JSON loads");
-    let cases: Vec<(&str, Box<dyn FnOnce(&mut serde_json::Value)>)> = vec![
+    type Edit = Box<dyn FnOnce(&mut serde_json::Value)>;
+    let cases: Vec<(&str, Edit)> = vec![
         (
             "missing position",
             Box::new(|j| {
