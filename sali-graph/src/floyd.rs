@@ -49,11 +49,13 @@ impl FloydGraph {
         }
     }
 
-    /// DUET's `distance(x, y)`: 0 on the diagonal, else the stored value (maybe unknown).
-    ///
-    /// Indices must be `< len()`.
+    /// DUET's `distance(x, y)`: 0 on the diagonal, else the stored value; a pair never stored
+    /// (indices past `len()` included) reads as [`UNKNOWN_DISTANCE`], like DUET's `defaultdict`.
     pub fn distance(&self, x: usize, y: usize) -> f64 {
-        if x == y { 0.0 } else { self.dist[x][y] }
+        if x == y {
+            return 0.0;
+        }
+        self.dist.get(x).and_then(|row| row.get(y)).copied().unwrap_or(UNKNOWN_DISTANCE)
     }
 
     /// DUET's `add_edge`: keeps the smaller of the stored and the new distance; a new direct edge
@@ -168,6 +170,8 @@ mod tests {
         assert_eq!(g.path_len(2, 0), Some(2));
         assert_eq!(g.path(1, 1), Some(vec![]));
         assert!(g.visited(1) && !g.visited(2));
+        assert_eq!(g.distance(0, 42), UNKNOWN_DISTANCE, "never-seen nodes read as unknown");
+        assert_eq!(g.path(0, 42), Some(vec![42]));
     }
 
     /// A shorter direct edge found later replaces the relaxed path and clears its intermediate.
