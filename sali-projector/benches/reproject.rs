@@ -1,0 +1,105 @@
+//! unproject + splat of K = 2 history frames into one target, at 256×512 and 512×1024, single-threaded and
+//! rayon; plus the pieces and a memory-copy run that gives the bandwidth floor. The numpy peer on the same
+//! scene is `benches/numpy_peer.py`.
+
+use std::hint::black_box;
+use std::time::Duration;
+
+use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use nalgebra::Point3;
+use sali_projector::{
+    Block, BoxRoom, Channel, ChannelData, FrameKind, History, PanoFrame, PanoPose, PanoSize, PixelLocator, Threads,
+};
+
+/// The benchmark scene, also restated in `numpy_peer.py`: a 6 × 5 × 2.8 m room with two obstacles.
+fn room() -> BoxRoom {
+    let mut room = BoxRoom::new(Point3::new(-3.0, -2.0, 0.0), Point3::new(3.0, 3.0, 2.8));
+    room.blocks.push(Block { min: Point3::new(1.0, 1.0, 0.0), max: Point3::new(2.0, 2.2, 0.9), class: 7 });
+    room.blocks.push(Block { min: Point3::new(-2.5, -1.5, 0.0), max: Point3::new(-1.8, -0.2, 1.8), class: 11 });
+    room
+}
+
+/// Source poses (x, y, z, heading rad) and the target pose; shared with `numpy_peer.py`.
+const SOURCES: [[f64; 4]; 2] = [[-1.0, -0.5, 1.5, 0.0], [0.8, 0.3, 1.5, 0.7]];
+const TARGET: [f64; 4] = [0.2, 1.2, 1.5, -0.4];
+
+fn pose(p: [f64; 4]) -> PanoPose {
+    PanoPose::new(Point3::new(p[0], p[1], p[2]), p[3]).expect("finite pose")
+}
+
+/// Frames with semantics and RGB (no instance channel: the numpy peer carries class + RGB too).
+fn frames(size: PanoSize) -> Vec<PanoFrame> {
+    SOURCES
+        .iter()
+        .map(|&p| {
+            let full = room().render(size, pose(p)).expect("render");
+            let rgb = match &full.channels()[0].data {
+                ChannelData::U8(d) => d.clone(),
+                _ => Vec::new(),
+            };
+            PanoFrame::new(size, *full.pose(), full.depth_m().to_vec(), full.semantic().to_vec())
+                .and_then(|f| f.with_channel(Channel::rgb(rgb)))
+                .expect("frame")
+        })
+        .collect()
+}
+
+fn reproject(frames: &[PanoFrame], locator: &PixelLocator, threads: Threads) -> usize {
+    let mut history = History::new(frames.len());
+    for f in frames {
+        history.push_frame(FrameKind::Real, f, threads).expect("push");
+    }
+    let g = history.render(&pose(TARGET), locator, threads).expect("render");
+    g.valid().iter().filter(|&&v| v).count()
+}
+
+fn benches(c: &mut Criterion) {
+    let mut group = c.benchmark_group("reproject_k2");
+    group.sample_size(20).measurement_time(Duration::from_secs(6)).warm_up_time(Duration::from_secs(2));
+    for height in [256usize, 512] {
+        let size = PanoSize::new(height).expect("size");
+        let frames = frames(size);
+        let locator = PixelLocator::new(size);
+        let label = format!("{height}x{}", 2 * height);
+        // One element = one source pixel (K · H · W per iteration).
+        group.throughput(Throughput::Elements((frames.len() * size.pixels()) as u64));
+        eprintln!(
+            "{label}: {} valid target pixels (single) / {} (rayon)",
+            reproject(&frames, &locator, Threads::Single),
+            reproject(&frames, &locator, Threads::Rayon)
+        );
+        for (name, threads) in [("single", Threads::Single), ("rayon", Threads::Rayon)] {
+            group.bench_with_input(BenchmarkId::new(format!("unproject+splat/{name}"), &label), &frames, |b, f| {
+                b.iter(|| reproject(black_box(f), &locator, threads))
+            });
+        }
+        let clouds: Vec<_> = frames.iter().map(|f| f.unproject(Threads::Single)).collect();
+        let refs: Vec<_> = clouds.iter().collect();
+        group.bench_with_input(BenchmarkId::new("unproject_only/single", &label), &frames, |b, f| {
+            b.iter(|| f.iter().map(|f| f.unproject(Threads::Single).len()).sum::<usize>())
+        });
+        group.bench_with_input(BenchmarkId::new("splat_only/single", &label), &refs, |b, r| {
+            b.iter(|| {
+                sali_projector::splat(black_box(r), &[], &pose(TARGET), &locator, Threads::Single).map(|g| g.size())
+            })
+        });
+    }
+    group.finish();
+
+    // Bandwidth probe: copy a 64 MiB buffer (read + write = 128 MiB moved per iteration).
+    let mut bw = c.benchmark_group("memory_floor");
+    bw.sample_size(20).measurement_time(Duration::from_secs(4));
+    let src = vec![1u64; 8 << 20];
+    let mut dst = vec![0u64; 8 << 20];
+    bw.throughput(Throughput::Bytes(2 * 8 * (8 << 20) as u64));
+    bw.bench_function("copy_64MiB", |b| {
+        b.iter(|| {
+            dst.copy_from_slice(black_box(&src));
+            black_box(dst[12345])
+        })
+    });
+    bw.finish();
+}
+
+criterion_group!(reproject_benches, benches);
+criterion_main!(reproject_benches);

@@ -1,0 +1,304 @@
+//! Equirectangular geometry in the Pathdreamer layout (IMAGINE_SPEC §1.2, §2): pixel ↔ ray, pose, and the
+//! exact integer pixel a point lands in.
+//!
+//! Frames: `world` is Matterport's (z up, metres). `pano` is the frame of one panorama: origin at the camera,
+//! z up, and its centre column looking along the pano's heading ψ (ψ = 0 is Pathdreamer's world-aligned pano,
+//! whose centre column looks along +y). `world_from_pano = T(position) · R_z(−ψ)`.
+
+use nalgebra::{IsometryMatrix3, Point3, Rotation3, Translation3, Vector3};
+
+use crate::error::{ProjectorError, Result};
+
+/// Depth normaliser of Pathdreamer (`constants.DEPTH_SCALE`): ranges at or beyond it are "no return".
+pub const DEPTH_SCALE_M: f64 = 10.0;
+/// Pathdreamer's z-buffer tolerance: a point writes its feature only if `range < zmin + 0.1 m`.
+pub const Z_TOLERANCE_M: f64 = 0.1;
+
+/// Size of an H × 2H equirectangular panorama.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct PanoSize {
+    height: usize,
+}
+
+impl PanoSize {
+    /// An H × 2H panorama; errors if H = 0 or the pixel count does not fit in `u32`.
+    pub fn new(height: usize) -> Result<Self> {
+        let pixels = height.checked_mul(height).and_then(|p| p.checked_mul(2));
+        match pixels {
+            Some(p) if height > 0 && p < u32::MAX as usize => Ok(Self { height }),
+            _ => Err(ProjectorError::InvalidSize { height }),
+        }
+    }
+
+    /// Rows H.
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    /// Columns W = 2H.
+    pub fn width(&self) -> usize {
+        2 * self.height
+    }
+
+    /// H · W.
+    pub fn pixels(&self) -> usize {
+        2 * self.height * self.height
+    }
+
+    /// Matterport heading (rad) of column u's centre, in the pano frame: θ(u) = 2π(u+½)/W − π.
+    pub fn column_heading(&self, u: usize) -> f64 {
+        2.0 * std::f64::consts::PI * (u as f64 + 0.5) / self.width() as f64 - std::f64::consts::PI
+    }
+
+    /// Pathdreamer's "math" heading φ(u) = 1.5π − 2π(u+½)/W (from +x towards +y) of column u's centre.
+    pub fn column_phi(&self, u: usize) -> f64 {
+        1.5 * std::f64::consts::PI - 2.0 * std::f64::consts::PI * (u as f64 + 0.5) / self.width() as f64
+    }
+
+    /// Polar angle from the zenith ε(v) = π(v+½)/H of row v's centre.
+    pub fn row_polar(&self, v: usize) -> f64 {
+        std::f64::consts::PI * (v as f64 + 0.5) / self.height as f64
+    }
+
+    /// Unit ray through the centre of pixel (u, v), in the pano frame.
+    pub fn ray_in_pano(&self, u: usize, v: usize) -> Vector3<f64> {
+        let (phi, eps) = (self.column_phi(u), self.row_polar(v));
+        Vector3::new(eps.sin() * phi.cos(), eps.sin() * phi.sin(), eps.cos())
+    }
+
+    /// The point seen at pixel (u, v) at Euclidean range `range_m`, or `None` for no return
+    /// (range not finite, ≤ 0 or ≥ 10 m).
+    pub fn point_in_pano(&self, u: usize, v: usize, range_m: f64) -> Option<Point3<f64>> {
+        is_valid_range(range_m).then(|| Point3::from(self.ray_in_pano(u, v) * range_m))
+    }
+
+    /// Continuous pixel coordinates (u*, v*) and range of a point in the pano frame, computed as
+    /// Pathdreamer does (`atan2`, `acos`); `None` for the camera centre itself.
+    ///
+    /// This is the slow reference formula, for inspection; [`PixelLocator`] gives the integer pixel fast.
+    pub fn continuous_pixel(&self, point_in_pano: &Point3<f64>) -> Option<ContinuousPixel> {
+        let range_m = point_in_pano.coords.norm();
+        if range_m <= 0.0 || !range_m.is_finite() {
+            return None;
+        }
+        let two_pi = 2.0 * std::f64::consts::PI;
+        let mut h = 1.5 * std::f64::consts::PI - point_in_pano.y.atan2(point_in_pano.x);
+        if h <= 0.0 {
+            h += two_pi;
+        }
+        if h > two_pi {
+            h -= two_pi;
+        }
+        let eps = (point_in_pano.z / range_m).acos();
+        Some(ContinuousPixel {
+            u: h / two_pi * self.width() as f64,
+            v: eps / std::f64::consts::PI * self.height as f64,
+            range_m,
+        })
+    }
+}
+
+/// Where a point lands before truncation to an integer pixel.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContinuousPixel {
+    /// u* ∈ (0, W]; pixel centres are at u + ½.
+    pub u: f64,
+    /// v* ∈ [0, H]; pixel centres are at v + ½.
+    pub v: f64,
+    /// Euclidean distance from the pano's camera (m).
+    pub range_m: f64,
+}
+
+/// True for a usable depth return: finite, > 0 and < 10 m (Pathdreamer: 0 < d/10 < 1).
+pub fn is_valid_range(range_m: f64) -> bool {
+    range_m > 0.0 && range_m < DEPTH_SCALE_M
+}
+
+/// Position and heading of a panorama in the world.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PanoPose {
+    /// Camera centre in the world frame (m).
+    pub position: Point3<f64>,
+    /// Matterport heading (rad, clockwise from +y) that the pano's centre column looks at; 0 = world-aligned.
+    pub heading_rad: f64,
+}
+
+impl PanoPose {
+    /// A pose; errors if any component is NaN or infinite.
+    pub fn new(position: Point3<f64>, heading_rad: f64) -> Result<Self> {
+        if position.iter().all(|c| c.is_finite()) && heading_rad.is_finite() {
+            Ok(Self { position, heading_rad })
+        } else {
+            Err(ProjectorError::NonFinitePose { x: position.x, y: position.y, z: position.z, heading_rad })
+        }
+    }
+
+    /// A world-aligned pose (heading 0), as Pathdreamer uses.
+    pub fn world_aligned(position: Point3<f64>) -> Result<Self> {
+        Self::new(position, 0.0)
+    }
+
+    /// `world_from_pano = T(position) · R_z(−ψ)` (a clockwise heading is a negative rotation about +z).
+    pub fn world_from_pano(&self) -> IsometryMatrix3<f64> {
+        IsometryMatrix3::from_parts(
+            Translation3::from(self.position.coords),
+            Rotation3::from_axis_angle(&Vector3::z_axis(), -self.heading_rad),
+        )
+    }
+
+    /// `pano_from_world`, the inverse of [`Self::world_from_pano`].
+    pub fn pano_from_world(&self) -> IsometryMatrix3<f64> {
+        self.world_from_pano().inverse()
+    }
+
+    /// (cos ψ, sin ψ), the 2-D rotation shared by the fast paths.
+    pub(crate) fn heading_cos_sin(&self) -> (f64, f64) {
+        (self.heading_rad.cos(), self.heading_rad.sin())
+    }
+}
+
+/// Integer target pixel of a point, exactly as Pathdreamer's `int(u*)`, `int(v*)`, without calling `atan2`
+/// or `acos` per point.
+///
+/// A cheap polynomial guesses the column and row; exact half-plane and cosine tests against precomputed pixel
+/// borders then correct the guess, so the answer agrees with truncating the `atan2`/`acos` formula of
+/// [`PanoSize::continuous_pixel`] except within floating-point rounding of a border.
+/// Two deliberate differences from Pathdreamer: u* = W (a point exactly along the pano's −y axis) wraps to
+/// column 0, and v* = H (straight down) lands in row H − 1; Pathdreamer drops both into its pixel-(0,0) bucket.
+#[derive(Debug, Clone)]
+pub struct PixelLocator {
+    size: PanoSize,
+    /// (sin θ_k, cos θ_k) of the left border of column k, θ_k = 2πk/W − π, k = 0..=W.
+    column_borders: Vec<[f64; 2]>,
+    /// cos(πk/H) of the top border of row k, k = 0..=H.
+    row_border_cos: Vec<f64>,
+}
+
+/// A point's target pixel and range.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TargetPixel {
+    /// Column.
+    pub u: usize,
+    /// Row.
+    pub v: usize,
+    /// Euclidean distance from the target camera (m).
+    pub range_m: f64,
+}
+
+impl PixelLocator {
+    /// Border tables for one panorama size.
+    pub fn new(size: PanoSize) -> Self {
+        let (w, h) = (size.width(), size.height());
+        let pi = std::f64::consts::PI;
+        let column_borders = (0..=w)
+            .map(|k| {
+                let theta = 2.0 * pi * k as f64 / w as f64 - pi;
+                [theta.sin(), theta.cos()]
+            })
+            .collect();
+        let row_border_cos = (0..=h).map(|k| (pi * k as f64 / h as f64).cos()).collect();
+        Self { size, column_borders, row_border_cos }
+    }
+
+    /// The panorama size these tables are for.
+    pub fn size(&self) -> PanoSize {
+        self.size
+    }
+
+    /// Pixel of a point given in the target pano frame; `None` for the camera centre.
+    #[inline]
+    pub fn locate(&self, point_in_pano: &Point3<f64>) -> Option<TargetPixel> {
+        let [x, y, z] = [point_in_pano.x, point_in_pano.y, point_in_pano.z];
+        let range_m = (x * x + y * y + z * z).sqrt();
+        if range_m.is_nan() || range_m <= 0.0 {
+            return None;
+        }
+        Some(TargetPixel { u: self.column(x, y), v: self.row(z / range_m, x, y, z), range_m })
+    }
+
+    #[inline]
+    fn column(&self, x: f64, y: f64) -> usize {
+        let w = self.size.width();
+        if x == 0.0 && y == 0.0 {
+            // Straight up or down: Pathdreamer's atan2(±0, ±0); keep its answer, including signed zeros.
+            let h = 1.5 * std::f64::consts::PI - y.atan2(x);
+            let u = (h / (2.0 * std::f64::consts::PI) * w as f64) as usize;
+            return u % w;
+        }
+        // Guess from a cheap atan2 (error < 0.002 rad, well under one column for W ≤ 3000).
+        let theta = approx_atan2(x, y);
+        let guess = ((theta + std::f64::consts::PI) * (w as f64 / (2.0 * std::f64::consts::PI))) as isize;
+        let mut u = guess.clamp(0, w as isize - 1) as usize;
+        // Heading ≥ θ_k ⇔ sin(θ − θ_k) ≥ 0 ⇔ x·cos θ_k − y·sin θ_k ≥ 0 (valid near the border).
+        let at_or_after = |k: usize| {
+            let [s, c] = self.column_borders[k];
+            x * c - y * s >= 0.0
+        };
+        while u > 0 && !at_or_after(u) {
+            u -= 1;
+        }
+        while u < w && at_or_after(u + 1) {
+            u += 1;
+        }
+        // u = W only for heading exactly π, which is the left border of column 0.
+        if u == w { 0 } else { u }
+    }
+
+    #[inline]
+    fn row(&self, cos_polar: f64, x: f64, y: f64, z: f64) -> usize {
+        let h = self.size.height();
+        let rho = (x * x + y * y).sqrt();
+        let polar = approx_atan2(rho, z);
+        let guess = (polar * (h as f64 / std::f64::consts::PI)) as isize;
+        let mut v = guess.clamp(0, h as isize - 1) as usize;
+        // ε ≥ ε_k ⇔ cos ε ≤ cos ε_k (cos is decreasing on [0, π]); the same cos ε = z/r Pathdreamer feeds acos.
+        while v > 0 && cos_polar > self.row_border_cos[v] {
+            v -= 1;
+        }
+        while v + 1 < h && cos_polar <= self.row_border_cos[v + 1] {
+            v += 1;
+        }
+        v
+    }
+}
+
+/// atan2(y, x) to within 0.0015 rad, branch-light; only used to guess a pixel that exact tests then fix.
+#[inline]
+fn approx_atan2(y: f64, x: f64) -> f64 {
+    use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
+    let (ax, ay) = (x.abs(), y.abs());
+    let (num, den, swapped) = if ay > ax { (ax, ay, true) } else { (ay, ax, false) };
+    let t = if den > 0.0 { num / den } else { 0.0 };
+    // atan(t) on [0, 1]: π/4·t − t(t − 1)(0.2447 + 0.0663t).
+    let mut a = FRAC_PI_4 * t - t * (t - 1.0) * (0.2447 + 0.0663 * t);
+    if swapped {
+        a = FRAC_PI_2 - a;
+    }
+    if x < 0.0 {
+        a = PI - a;
+    }
+    if y < 0.0 { -a } else { a }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn approx_atan2_is_close_everywhere() {
+        let mut worst: f64 = 0.0;
+        for i in 0..10_000 {
+            let a = -std::f64::consts::PI + 2.0 * std::f64::consts::PI * (i as f64 + 0.5) / 10_000.0;
+            let (y, x) = (a.sin() * 3.0, a.cos() * 3.0);
+            worst = worst.max((approx_atan2(y, x) - y.atan2(x)).abs());
+        }
+        assert!(worst < 0.0016, "worst error {worst}");
+    }
+
+    #[test]
+    fn size_rejects_zero_and_huge() {
+        assert!(PanoSize::new(0).is_err());
+        assert!(PanoSize::new(1 << 16).is_err());
+        assert_eq!(PanoSize::new(256).map(|s| s.width()).ok(), Some(512));
+    }
+}
