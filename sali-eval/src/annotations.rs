@@ -3,6 +3,7 @@
 
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::Path;
+use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
@@ -151,13 +152,13 @@ pub struct Instruction {
     /// `"{path_id}_{k}"` (R2R) or `"{path_id}_{objId}_{k}"` (REVERIE).
     pub instr_id: String,
     /// Scan id.
-    pub scan: String,
-    /// Annotated path (start first).
-    pub path: Vec<String>,
+    pub scan: Arc<str>,
+    /// Annotated path (start first), shared by the instructions of an episode.
+    pub path: Arc<[String]>,
     /// Instruction text (empty when the id has no instruction, see [`Annotations::official_ids`]).
-    pub text: String,
+    pub text: Arc<str>,
     /// REVERIE target object id.
-    pub obj_id: Option<String>,
+    pub obj_id: Option<Arc<str>>,
 }
 
 /// The instructions of one or more annotation files, under both protocols' id rules.
@@ -180,24 +181,26 @@ impl Annotations {
         let mut ann = Self::empty(Task::R2r);
         // The official evaluator keys gt by path_id, so a later episode with the same path_id replaces an earlier one.
         for ep in episodes {
-            let make = |k: usize| Instruction {
-                instr_id: format!("{}_{k}", ep.path_id),
-                scan: ep.scan.clone(),
-                path: ep.path.clone(),
-                text: ep.instructions.get(k).cloned().unwrap_or_default(),
-                obj_id: None,
-            };
-            for k in 0..3 {
-                let ins = make(k);
-                ann.official.push(ins.instr_id.clone());
-                ann.by_id.insert(ins.instr_id.clone(), ins);
-            }
-            if ep.path.len() > 1 {
-                for k in 0..ep.instructions.len() {
-                    let ins = make(k);
-                    ann.duet.push(ins.instr_id.clone());
-                    ann.by_id.entry(ins.instr_id.clone()).or_insert(ins);
+            let scan: Arc<str> = ep.scan.as_str().into();
+            let path: Arc<[String]> = ep.path.as_slice().into();
+            let scorable_by_duet = ep.path.len() > 1;
+            for k in 0..ep.instructions.len().max(3) {
+                let instr_id = format!("{}_{k}", ep.path_id);
+                if k < 3 {
+                    ann.official.push(instr_id.clone());
                 }
+                if scorable_by_duet && k < ep.instructions.len() {
+                    ann.duet.push(instr_id.clone());
+                }
+                let text: Arc<str> = ep.instructions.get(k).map_or("", String::as_str).into();
+                let ins = Instruction {
+                    instr_id: instr_id.clone(),
+                    scan: scan.clone(),
+                    path: path.clone(),
+                    text,
+                    obj_id: None,
+                };
+                ann.by_id.insert(instr_id, ins);
             }
         }
         ann.dedup_ids();
@@ -210,17 +213,21 @@ impl Annotations {
         let mut ann = Self::empty(Task::Reverie);
         for ep in episodes {
             let Some(obj_id) = ep.obj_id else { continue };
+            let scan: Arc<str> = ep.scan.as_str().into();
+            let path: Arc<[String]> = ep.path.as_slice().into();
+            let obj_id: Arc<str> = obj_id.to_string().into();
             for (k, text) in ep.instructions.iter().enumerate() {
+                let instr_id = format!("{}_{k}", ep.id);
+                ann.official.push(instr_id.clone());
+                ann.duet.push(instr_id.clone());
                 let ins = Instruction {
-                    instr_id: format!("{}_{k}", ep.id),
-                    scan: ep.scan.clone(),
-                    path: ep.path.clone(),
-                    text: text.clone(),
-                    obj_id: Some(obj_id.to_string()),
+                    instr_id: instr_id.clone(),
+                    scan: scan.clone(),
+                    path: path.clone(),
+                    text: text.as_str().into(),
+                    obj_id: Some(obj_id.clone()),
                 };
-                ann.official.push(ins.instr_id.clone());
-                ann.duet.push(ins.instr_id.clone());
-                ann.by_id.insert(ins.instr_id.clone(), ins);
+                ann.by_id.insert(instr_id, ins);
             }
         }
         ann.dedup_ids();
@@ -284,7 +291,7 @@ impl Annotations {
 
     /// Every scan the annotations use.
     pub fn scans(&self) -> Vec<String> {
-        let mut scans: Vec<String> = self.by_id.values().map(|i| i.scan.clone()).collect();
+        let mut scans: Vec<String> = self.by_id.values().map(|i| i.scan.to_string()).collect();
         scans.sort();
         scans.dedup();
         scans

@@ -85,6 +85,6 @@ pub(crate) fn read_file(path: &std::path::Path) -> Result<Vec<u8>> {
 }
 
 /// Parse JSON from bytes read from `path`, naming the file and position on failure.
-pub(crate) fn parse_json<T: serde::de::DeserializeOwned>(path: &std::path::Path, bytes: &[u8]) -> Result<T> {
+pub(crate) fn parse_json<'a, T: serde::Deserialize<'a>>(path: &std::path::Path, bytes: &'a [u8]) -> Result<T> {
     serde_json::from_slice(bytes).map_err(|e| EvalError::json(path, &e))
 }

@@ -303,7 +303,7 @@ impl<'a> Evaluator<'a> {
         let lookup = |vp: &String| {
             graph.index_of(vp).ok_or_else(|| EvalError::UnknownViewpoint {
                 instr_id: instr_id.clone(),
-                scan: gt.scan.clone(),
+                scan: gt.scan.to_string(),
                 viewpoint: vp.clone(),
             })
         };
@@ -314,7 +314,7 @@ impl<'a> Evaluator<'a> {
                 if pair[0] != pair[1] && !graph.has_edge(pair[0], pair[1]) {
                     return Err(EvalError::NoEdge {
                         instr_id: instr_id.clone(),
-                        scan: gt.scan.clone(),
+                        scan: gt.scan.to_string(),
                         from: p.path[w].clone(),
                         to: p.path[w + 1].clone(),
                     });
@@ -326,7 +326,7 @@ impl<'a> Evaluator<'a> {
             if self.visibility.is_some_and(|v| v.viewpoints_seeing(&gt.scan, obj_id) == 0) {
                 return Err(EvalError::InvisibleObject {
                     instr_id: instr_id.clone(),
-                    scan: gt.scan.clone(),
+                    scan: gt.scan.to_string(),
                     obj_id: obj_id.to_owned(),
                 });
             }
@@ -334,8 +334,9 @@ impl<'a> Evaluator<'a> {
         Ok(Resolved { prediction: p, gt, graph, path, reference })
     }
 
-    /// Dijkstra from every viewpoint that is the first index of a lookup (trajectory and reference viewpoints),
-    /// scans in parallel. This is far less than the all-pairs tables the Python evaluators build.
+    /// Dijkstra from every viewpoint that is the first index of a lookup (trajectory and reference viewpoints), each
+    /// stopped once those viewpoints are settled, scans in parallel. This is far less than the all-pairs tables the
+    /// Python evaluators build.
     fn distances(&self, resolved: &[Resolved<'_>]) -> HashMap<String, Distances> {
         let mut sources: HashMap<&str, (&ScanGraph, Vec<bool>)> = HashMap::new();
         for r in resolved {
@@ -350,7 +351,7 @@ impl<'a> Evaluator<'a> {
                 let rows = wanted
                     .iter()
                     .enumerate()
-                    .map(|(s, &w)| if w { graph.dijkstra(s as NodeIndex) } else { Vec::new() })
+                    .map(|(s, &w)| if w { graph.dijkstra_to(s as NodeIndex, Some(&wanted)) } else { Vec::new() })
                     .collect();
                 (scan.to_owned(), Distances { rows })
             })
@@ -440,7 +441,7 @@ impl<'a> Evaluator<'a> {
         let cls = cls(&d, path, reference, &steps_d, &gt_steps);
         Ok(ItemScore {
             instr_id: instr_id.clone(),
-            scan: r.gt.scan.clone(),
+            scan: r.gt.scan.to_string(),
             nav_error,
             oracle_error,
             trajectory_length,

@@ -48,7 +48,7 @@ pub struct Submission {
 #[derive(Deserialize)]
 struct RawItem {
     instr_id: Value,
-    trajectory: Vec<Vec<Value>>,
+    trajectory: Vec<Vec<Elem>>,
     #[serde(default, rename = "predObjId", deserialize_with = "present")]
     pred_obj_id: Option<Value>,
     #[serde(default, deserialize_with = "present")]
@@ -58,6 +58,67 @@ struct RawItem {
 /// A key that is present maps to `Some`, even when its value is `null` (Python then compares `str(None)`).
 fn present<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Option<Value>, D::Error> {
     Value::deserialize(d).map(Some)
+}
+
+/// One element of a trajectory step, decoded without building a `serde_json::Value` (the hot path of loading).
+#[derive(Debug, Clone, PartialEq)]
+enum Elem {
+    Str(String),
+    Num(f64),
+    /// Anything else (kept as JSON text for the error message).
+    Other(String),
+}
+
+impl<'de> Deserialize<'de> for Elem {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        struct V;
+        impl<'de> serde::de::Visitor<'de> for V {
+            type Value = Elem;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a viewpoint id or a number")
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> std::result::Result<Elem, E> {
+                Ok(Elem::Str(v.to_owned()))
+            }
+            fn visit_string<E: serde::de::Error>(self, v: String) -> std::result::Result<Elem, E> {
+                Ok(Elem::Str(v))
+            }
+            fn visit_f64<E: serde::de::Error>(self, v: f64) -> std::result::Result<Elem, E> {
+                Ok(Elem::Num(v))
+            }
+            fn visit_i64<E: serde::de::Error>(self, v: i64) -> std::result::Result<Elem, E> {
+                Ok(Elem::Num(v as f64))
+            }
+            fn visit_u64<E: serde::de::Error>(self, v: u64) -> std::result::Result<Elem, E> {
+                Ok(Elem::Num(v as f64))
+            }
+            fn visit_bool<E: serde::de::Error>(self, v: bool) -> std::result::Result<Elem, E> {
+                Ok(Elem::Other(v.to_string()))
+            }
+            fn visit_unit<E: serde::de::Error>(self) -> std::result::Result<Elem, E> {
+                Ok(Elem::Other("null".into()))
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<Elem, A::Error> {
+                while seq.next_element::<serde::de::IgnoredAny>()?.is_some() {}
+                Ok(Elem::Other("[...]".into()))
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> std::result::Result<Elem, A::Error> {
+                while map.next_entry::<serde::de::IgnoredAny, serde::de::IgnoredAny>()?.is_some() {}
+                Ok(Elem::Other("{...}".into()))
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+impl std::fmt::Display for Elem {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Elem::Str(s) => write!(f, "{s:?}"),
+            Elem::Num(x) => write!(f, "{x}"),
+            Elem::Other(t) => f.write_str(t),
+        }
+    }
 }
 
 /// Step shapes seen while detecting the format.
@@ -71,12 +132,13 @@ enum StepShape {
     Strings,
 }
 
-fn step_shape(step: &[Value]) -> Option<StepShape> {
+fn step_shape(step: &[Elem]) -> Option<StepShape> {
+    let is_str = |e: &Elem| matches!(e, Elem::Str(_));
     match step {
         [] => None,
-        [Value::String(_)] => Some(StepShape::Single),
-        [Value::String(_), rest @ ..] if rest.iter().all(Value::is_number) => Some(StepShape::Numeric),
-        all if all.iter().all(Value::is_string) => Some(StepShape::Strings),
+        [Elem::Str(_)] => Some(StepShape::Single),
+        [Elem::Str(_), rest @ ..] if rest.iter().all(|e| matches!(e, Elem::Num(_))) => Some(StepShape::Numeric),
+        all if all.iter().all(is_str) => Some(StepShape::Strings),
         _ => None,
     }
 }
@@ -129,10 +191,11 @@ impl Submission {
                     Some(StepShape::Numeric) => has_numeric = true,
                     Some(StepShape::Strings) => has_strings = true,
                     None => {
+                        let shown: Vec<String> = step.iter().map(Elem::to_string).collect();
                         return Err(format_error(format!(
-                            "item {i}: trajectory step {s} is {}; expected [viewpoint, heading, elevation] or a list \
-                             of viewpoint ids",
-                            Value::Array(step.clone())
+                            "item {i}: trajectory step {s} is [{}]; expected [viewpoint, heading, elevation] or a \
+                             list of viewpoint ids",
+                            shown.join(", ")
                         )));
                     }
                 }
@@ -161,13 +224,13 @@ impl Submission {
             for step in item.trajectory {
                 match format {
                     SubmissionFormat::Standard => match step.into_iter().next() {
-                        Some(Value::String(vp)) => path.push(vp),
+                        Some(Elem::Str(vp)) => path.push(vp),
                         _ => {
                             return Err(format_error(format!("instruction {instr_id}: a step has no viewpoint id")));
                         }
                     },
                     _ => path.extend(step.into_iter().filter_map(|v| match v {
-                        Value::String(s) => Some(s),
+                        Elem::Str(s) => Some(s),
                         _ => None,
                     })),
                 }

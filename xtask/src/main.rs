@@ -2,6 +2,11 @@
 //!
 //! Each task lives in its own module with a `run` function; `main` only parses flags and dispatches.
 
+mod bench_eval;
+mod eval;
+
+use std::path::PathBuf;
+
 use clap::{Parser, Subcommand};
 
 #[derive(Debug, Parser)]
@@ -12,9 +17,30 @@ struct Cli {
 }
 
 #[derive(Debug, Subcommand)]
-enum Task {}
+enum Task {
+    /// The main job: score the committed example (the SALI agent run will take this over).
+    Eval(eval::EvalArgs),
+    /// Benchmarks that compare with the peers' Python code.
+    #[command(subcommand)]
+    Bench(BenchTask),
+}
+
+#[derive(Debug, Subcommand)]
+enum BenchTask {
+    /// Time loading + scoring R2R val_seen / val_unseen from ../shared, beside the official evaluator if given.
+    Eval(bench_eval::BenchEvalArgs),
+}
+
+/// The workspace root (the parent of this crate's manifest directory).
+pub(crate) fn project_root() -> PathBuf {
+    let manifest = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    manifest.parent().map(PathBuf::from).unwrap_or(manifest)
+}
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    match cli.task {}
+    match cli.task {
+        Task::Eval(args) => eval::run(&args),
+        Task::Bench(BenchTask::Eval(args)) => bench_eval::run(&args),
+    }
 }

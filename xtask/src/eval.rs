@@ -1,0 +1,68 @@
+//! `cargo xtask eval`: the project's main job.
+//!
+//! Until the SALI agent lands, the main job scores the committed tiny example (`fixtures/tiny`: a hand-made graph,
+//! R2R and REVERIE annotations and submissions) under both protocols, prints the results tables and writes
+//! `metrics_<task>_<protocol>.json` and per-item scores to the output folder.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use sali_eval::report::{JsonOutput, results_table, subset_summaries};
+use sali_eval::{
+    Annotations, Connectivity, EvalConfig, Evaluator, ObjectVisibility, Protocol, Submission, SubmissionFormat,
+};
+
+/// Flags of `cargo xtask eval`.
+#[derive(Debug, clap::Args)]
+pub struct EvalArgs {
+    /// Folder with the example data (connectivity/, R2R_tiny.json, REVERIE_tiny.json, BBoxes_tiny.json, submissions).
+    #[arg(long, default_value = "fixtures/tiny")]
+    pub data: PathBuf,
+    /// Output folder for metrics and per-item scores.
+    #[arg(long, default_value = "runs/eval")]
+    pub out: PathBuf,
+}
+
+pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
+    let root = crate::project_root();
+    let data = root.join(&args.data);
+    let out = root.join(&args.out);
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+
+    let r2r = Annotations::load_r2r(&[&data.join("R2R_tiny.json")])?;
+    let reverie = Annotations::load_reverie(&[&data.join("REVERIE_tiny.json")])?;
+    let mut scans = r2r.scans();
+    scans.extend(reverie.scans());
+    let connectivity = Connectivity::load(&data.join("connectivity"), &scans)?;
+    let visibility = ObjectVisibility::load(&data.join("BBoxes_tiny.json"))?;
+    let r2r_sub = Submission::load(&data.join("submission_r2r.json"), SubmissionFormat::Auto)?;
+    let reverie_sub = Submission::load(&data.join("submission_reverie.json"), SubmissionFormat::Auto)?;
+
+    for protocol in [Protocol::Official, Protocol::Duet] {
+        let config = EvalConfig { protocol, allow_jumps: false };
+        for (name, ann, vis, sub) in
+            [("r2r", &r2r, None, &r2r_sub), ("reverie", &reverie, Some(&visibility), &reverie_sub)]
+        {
+            let report = Evaluator::new(&connectivity, ann, vis).evaluate(sub, &config)?;
+            let subsets = subset_summaries(&report, ann);
+            let label = format!("{name} {protocol:?}").to_lowercase();
+            println!("{}", results_table(&report, &label, Some(&subsets)));
+            let json = JsonOutput {
+                task: report.task,
+                protocol,
+                summary: &report.summary,
+                warnings: report.warnings.len(),
+                subsets: Some(subsets),
+            };
+            let stem = format!("{name}_{protocol:?}").to_lowercase();
+            write(&out.join(format!("metrics_{stem}.json")), &serde_json::to_string_pretty(&json)?)?;
+            write(&out.join(format!("per_item_{stem}.json")), &serde_json::to_string_pretty(&report.items)?)?;
+        }
+    }
+    println!("wrote metrics and per-item scores to {}", out.display());
+    Ok(())
+}
+
+fn write(path: &Path, text: &str) -> anyhow::Result<()> {
+    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+}
