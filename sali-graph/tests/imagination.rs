@@ -191,3 +191,25 @@ fn clearing_keeps_ids_growing() {
     let out = m.imagine(spec(bn, [0.0, 3.5, 0.0], [0.0, 1.0], 2)).expect("again");
     assert_eq!(out, ImagineOutcome::Inserted { id: ImaginedId(1), evicted: None });
 }
+
+/// Two samples with 1 and 0 imagination nodes: the second one's imagination slots are padding.
+#[test]
+fn batches_pad_the_imagination_part() {
+    let mut with = memory_at_a(PruningConfig::default());
+    let bn = NodeRef::Real(b(&with));
+    with.imagine(spec(bn, [0.0, 3.5, 0.0], [0.0, 1.0], 0)).expect("I0");
+    let without = memory_at_a(PruningConfig::default());
+    let obs = at_a();
+    let sample = |memory| SampleInput { memory, observation: &obs, panorama: pano_a() };
+    let inputs = build_policy_inputs(&[sample(&with), sample(&without)]).expect("inputs");
+    assert_eq!(inputs.imag_masks.shape, vec![2, 1]);
+    assert_eq!(inputs.imag_masks.data, vec![1, 0]);
+    assert_eq!(inputs.imag_nearest_gmap_idx.data, vec![2, -2]);
+    assert_eq!(inputs.imag_ids, vec![vec![ImaginedId(0)], vec![]]);
+    assert_eq!(inputs.hybrid_masks().data, vec![1, 1, 1, 1, 1, 1, 1, 0]);
+    let joint = inputs.hybrid_pair_dists();
+    assert_eq!(joint.shape, vec![2, 4, 4]);
+    assert_eq!(joint.get(&[0, 3, 1]), Some(3.5));
+    assert_eq!(joint.get(&[1, 3, 1]), Some(0.0), "padding is 0");
+    assert_eq!(joint.get(&[1, 1, 2]), Some(2.0), "the real part is the sample's own");
+}
