@@ -84,7 +84,8 @@ def graph_inputs(gmap, ob, n_tokens):
         (visited if gmap.graph.visited(k) else unvisited).append(k)
     vpids = [None] + visited + unvisited
     step_ids = [gmap.node_step_ids.get(vp, 0) for vp in vpids]
-    embeds = np.stack([np.zeros(DIM, dtype=np.float32)] + [gmap.get_node_embed(vp) for vp in vpids[1:]])
+    node_embeds = [gmap.get_node_embed(vp) for vp in vpids[1:]]
+    embeds = np.stack([np.zeros_like(node_embeds[0])] + node_embeds)
     pos_fts = gmap.get_pos_fts(ob["viewpoint"], vpids, ob["heading"], ob["elevation"])
     pair = np.zeros((len(vpids), len(vpids)), dtype=np.float32)
     for i in range(1, len(vpids)):

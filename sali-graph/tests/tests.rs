@@ -5,6 +5,9 @@ mod common;
 // Exactness: replaying DUET's recorded rollouts reproduces its graph-side tensors.
 mod reference;
 
+// Exactness on larger maps: DUET's GraphMap on seeded random worlds (committed fixture).
+mod floyd_worlds;
+
 // Imagination nodes on a hand-checked world: pruning outcomes, cap, distances, inputs.
 mod imagination;
 
