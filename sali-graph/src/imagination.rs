@@ -230,13 +230,28 @@ impl Imagination {
 
 /// Cosine similarity in f64; 0 when either vector has zero norm (no direction to compare).
 pub fn cosine(a: &[f32], b: &[f32]) -> f64 {
-    let (mut ab, mut aa, mut bb) = (0.0f64, 0.0f64, 0.0f64);
-    for (&x, &y) in a.iter().zip(b) {
-        let (x, y) = (x as f64, y as f64);
-        ab += x * y;
-        aa += x * x;
-        bb += y * y;
+    // Eight independent partial sums per quantity so the loop vectorises; f64 keeps it accurate.
+    const LANES: usize = 8;
+    let (mut ab, mut aa, mut bb) = ([0.0f64; LANES], [0.0f64; LANES], [0.0f64; LANES]);
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let (ca, cb) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (xa, xb) in ca.zip(cb) {
+        for l in 0..LANES {
+            let (x, y) = (xa[l] as f64, xb[l] as f64);
+            ab[l] += x * y;
+            aa[l] += x * x;
+            bb[l] += y * y;
+        }
     }
+    for (l, (&x, &y)) in ra.iter().zip(rb).enumerate() {
+        let (x, y) = (x as f64, y as f64);
+        ab[l] += x * y;
+        aa[l] += x * x;
+        bb[l] += y * y;
+    }
+    let (ab, aa, bb): (f64, f64, f64) = (ab.iter().sum(), aa.iter().sum(), bb.iter().sum());
     if aa == 0.0 || bb == 0.0 {
         return 0.0;
     }
@@ -256,4 +271,26 @@ pub fn pruning_criterion(f_i: &[f32], p_i: [f64; 3], f_j: &[f32], p_j: [f64; 3])
 /// Element-wise mean of two features (the paper's "average pooling" of the merged pair).
 pub(crate) fn mean_feature(a: &[f32], b: &[f32]) -> Vec<f32> {
     a.iter().zip(b).map(|(x, y)| 0.5 * (x + y)).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The lane-split cosine agrees with the textbook formula, remainders and zero vectors included.
+    #[test]
+    fn cosine_matches_the_formula() {
+        for n in [0usize, 1, 7, 8, 9, 31, 768] {
+            let a: Vec<f32> = (0..n).map(|i| ((i * 7 % 11) as f32 - 5.0) / 3.0).collect();
+            let b: Vec<f32> = (0..n).map(|i| ((i * 5 % 13) as f32 - 6.0) / 4.0).collect();
+            let dot: f64 = a.iter().zip(&b).map(|(x, y)| *x as f64 * *y as f64).sum();
+            let na: f64 = a.iter().map(|x| (*x as f64).powi(2)).sum::<f64>().sqrt();
+            let nb: f64 = b.iter().map(|x| (*x as f64).powi(2)).sum::<f64>().sqrt();
+            let expect = if n == 0 { 0.0 } else { dot / (na * nb) };
+            assert!((cosine(&a, &b) - expect).abs() < 1e-12, "n = {n}");
+        }
+        assert_eq!(cosine(&[0.0, 0.0], &[1.0, 2.0]), 0.0);
+        assert!((cosine(&[1.0, 2.0], &[2.0, 4.0]) - 1.0).abs() < 1e-15);
+        assert!((position_mse([0.0, 0.0, 0.0], [1.0, 1.0, 1.0]) - 1.0).abs() < 1e-15);
+    }
 }
