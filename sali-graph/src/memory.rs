@@ -360,8 +360,14 @@ impl HybridMemory {
             links.push(Ancestor { node: cur.parent, dist: last.dist + cur.edge_to_parent, steps: last.steps + 1 });
             match cur.parent {
                 NodeRef::Real(root) => return Ok(Chain { links, root }),
-                // Parents are older than their children (checked on load), so this walk ends.
-                NodeRef::Imagined(p) => cur = self.imagination.get(p)?,
+                // Parents are older than their children, so this walk ends; refuse anything else
+                // (only a hand-made or corrupted memory can have it).
+                NodeRef::Imagined(p) if p < cur.id => cur = self.imagination.get(p)?,
+                NodeRef::Imagined(_) => {
+                    return Err(GraphError::CorruptMemory {
+                        reason: format!("imagined node {} has a parent that is not older", cur.id.0),
+                    });
+                }
             }
         }
     }
