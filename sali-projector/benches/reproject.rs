@@ -8,7 +8,8 @@ use std::time::Duration;
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use nalgebra::Point3;
 use sali_projector::{
-    Block, BoxRoom, Channel, ChannelData, FrameKind, History, PanoFrame, PanoPose, PanoSize, PixelLocator, Threads,
+    Block, BoxRoom, Channel, ChannelData, FrameKind, Guidance, History, PanoFrame, PanoPose, PanoSize, PointCloud,
+    Splatter, Threads,
 };
 
 /// The benchmark scene, also restated in `numpy_peer.py`: a 6 × 5 × 2.8 m room with two obstacles.
@@ -44,13 +45,27 @@ fn frames(size: PanoSize) -> Vec<PanoFrame> {
         .collect()
 }
 
-fn reproject(frames: &[PanoFrame], locator: &PixelLocator, threads: Threads) -> usize {
-    let mut history = History::new(frames.len());
-    for f in frames {
-        history.push_frame(FrameKind::Real, f, threads).expect("push");
+/// Buffers an agent keeps between steps: the history (its evicted clouds are reused), the splatter and the
+/// output bundle.
+struct Workspace {
+    history: History,
+    splatter: Splatter,
+    guidance: Guidance,
+}
+
+impl Workspace {
+    fn new(size: PanoSize) -> Self {
+        Self { history: History::new(SOURCES.len()), splatter: Splatter::new(size), guidance: Guidance::empty(size) }
     }
-    let g = history.render(&pose(TARGET), locator, threads).expect("render");
-    g.valid().iter().filter(|&&v| v).count()
+
+    /// One step: unproject K new frames (evicting the K old ones) and splat them into the target.
+    fn reproject(&mut self, frames: &[PanoFrame], threads: Threads) -> usize {
+        for f in frames {
+            self.history.push_frame(FrameKind::Real, f, threads).expect("push");
+        }
+        self.history.render_into(&pose(TARGET), &mut self.splatter, threads, &mut self.guidance).expect("render");
+        self.guidance.valid().iter().filter(|&&v| v).count()
+    }
 }
 
 fn benches(c: &mut Criterion) {
@@ -59,29 +74,32 @@ fn benches(c: &mut Criterion) {
     for height in [256usize, 512] {
         let size = PanoSize::new(height).expect("size");
         let frames = frames(size);
-        let locator = PixelLocator::new(size);
+        let mut ws = Workspace::new(size);
         let label = format!("{height}x{}", 2 * height);
         // One element = one source pixel (K · H · W per iteration).
         group.throughput(Throughput::Elements((frames.len() * size.pixels()) as u64));
         eprintln!(
             "{label}: {} valid target pixels (single) / {} (rayon)",
-            reproject(&frames, &locator, Threads::Single),
-            reproject(&frames, &locator, Threads::Rayon)
+            ws.reproject(&frames, Threads::Single),
+            ws.reproject(&frames, Threads::Rayon)
         );
         for (name, threads) in [("single", Threads::Single), ("rayon", Threads::Rayon)] {
             group.bench_with_input(BenchmarkId::new(format!("unproject+splat/{name}"), &label), &frames, |b, f| {
-                b.iter(|| reproject(black_box(f), &locator, threads))
+                b.iter(|| ws.reproject(black_box(f), threads))
             });
         }
-        let clouds: Vec<_> = frames.iter().map(|f| f.unproject(Threads::Single)).collect();
-        let refs: Vec<_> = clouds.iter().collect();
+        let mut clouds: Vec<PointCloud> = frames.iter().map(|f| f.unproject(Threads::Single)).collect();
         group.bench_with_input(BenchmarkId::new("unproject_only/single", &label), &frames, |b, f| {
-            b.iter(|| f.iter().map(|f| f.unproject(Threads::Single).len()).sum::<usize>())
-        });
-        group.bench_with_input(BenchmarkId::new("splat_only/single", &label), &refs, |b, r| {
             b.iter(|| {
-                sali_projector::splat(black_box(r), &[], &pose(TARGET), &locator, Threads::Single).map(|g| g.size())
+                for (frame, cloud) in f.iter().zip(clouds.iter_mut()) {
+                    frame.unproject_into(Threads::Single, cloud);
+                }
             })
+        });
+        let refs: Vec<&PointCloud> = clouds.iter().collect();
+        let (splatter, guidance) = (&mut ws.splatter, &mut ws.guidance);
+        group.bench_with_input(BenchmarkId::new("splat_only/single", &label), &refs, |b, r| {
+            b.iter(|| splatter.splat_into(black_box(r), &[], &pose(TARGET), Threads::Single, guidance))
         });
     }
     group.finish();

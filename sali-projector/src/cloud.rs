@@ -45,36 +45,75 @@ impl ChannelData {
         }
     }
 
-    /// An empty buffer of the same type.
-    pub(crate) fn empty_like(&self, capacity: usize) -> Self {
-        match self {
-            Self::U8(_) => Self::U8(Vec::with_capacity(capacity)),
-            Self::U16(_) => Self::U16(Vec::with_capacity(capacity)),
-            Self::U32(_) => Self::U32(Vec::with_capacity(capacity)),
-            Self::F32(_) => Self::F32(Vec::with_capacity(capacity)),
+    /// Appends elements `indices` (each `components` values wide) of `src` (same variant) to `self`.
+    pub(crate) fn extend_gather(&mut self, src: &Self, indices: &[u32], components: usize) {
+        fn pick<T: Copy>(dst: &mut Vec<T>, src: &[T], indices: &[u32], components: usize) {
+            for &i in indices {
+                let start = i as usize * components;
+                dst.extend_from_slice(&src[start..start + components]);
+            }
         }
-    }
-
-    /// Appends `components` values of element `index` of `src` (same variant) to `self`.
-    pub(crate) fn push_from(&mut self, src: &Self, index: usize, components: usize) {
-        let range = index * components..(index + 1) * components;
         match (self, src) {
-            (Self::U8(d), Self::U8(s)) => d.extend_from_slice(&s[range]),
-            (Self::U16(d), Self::U16(s)) => d.extend_from_slice(&s[range]),
-            (Self::U32(d), Self::U32(s)) => d.extend_from_slice(&s[range]),
-            (Self::F32(d), Self::F32(s)) => d.extend_from_slice(&s[range]),
+            (Self::U8(d), Self::U8(s)) => pick(d, s, indices, components),
+            (Self::U16(d), Self::U16(s)) => pick(d, s, indices, components),
+            (Self::U32(d), Self::U32(s)) => pick(d, s, indices, components),
+            (Self::F32(d), Self::F32(s)) => pick(d, s, indices, components),
             // Layouts are checked before any gather, so variants always agree here.
             _ => {}
         }
     }
 
-    /// Appends `components` zeros (the value of an empty pixel).
-    pub(crate) fn push_zeros(&mut self, components: usize) {
+    /// Empties the buffer, keeping its allocation.
+    pub(crate) fn clear(&mut self) {
         match self {
-            Self::U8(d) => d.extend(std::iter::repeat_n(0, components)),
-            Self::U16(d) => d.extend(std::iter::repeat_n(0, components)),
-            Self::U32(d) => d.extend(std::iter::repeat_n(0, components)),
-            Self::F32(d) => d.extend(std::iter::repeat_n(0.0, components)),
+            Self::U8(v) => v.clear(),
+            Self::U16(v) => v.clear(),
+            Self::U32(v) => v.clear(),
+            Self::F32(v) => v.clear(),
+        }
+    }
+
+    /// Sets `self` to `winners.len() · components` values: element i is element `local` of `sources[slot]` for
+    /// `winners[i] = (slot, local)`, or zeros for `slot = u32::MAX`. Keeps the allocation.
+    pub(crate) fn fill_winners(&mut self, sources: &[&Self], winners: &[(u32, u32)], components: usize) {
+        fn fill<T: Copy + Default>(dst: &mut Vec<T>, srcs: &[&[T]], winners: &[(u32, u32)], components: usize) {
+            dst.clear();
+            dst.resize(winners.len() * components, T::default());
+            for (i, &(slot, local)) in winners.iter().enumerate() {
+                if let Some(src) = srcs.get(slot as usize) {
+                    let (d, s) = (i * components, local as usize * components);
+                    dst[d..d + components].copy_from_slice(&src[s..s + components]);
+                }
+            }
+        }
+        macro_rules! typed {
+            ($variant:ident, $dst:expr) => {{
+                let srcs: Vec<&[_]> = sources
+                    .iter()
+                    .map(|s| match s {
+                        Self::$variant(v) => v.as_slice(),
+                        // Layouts are checked before any gather, so variants always agree here.
+                        _ => &[],
+                    })
+                    .collect();
+                fill($dst, &srcs, winners, components)
+            }};
+        }
+        match self {
+            Self::U8(d) => typed!(U8, d),
+            Self::U16(d) => typed!(U16, d),
+            Self::U32(d) => typed!(U32, d),
+            Self::F32(d) => typed!(F32, d),
+        }
+    }
+
+    /// `len` zeros of the same type.
+    pub(crate) fn zeros_like(&self, len: usize) -> Self {
+        match self {
+            Self::U8(_) => Self::U8(vec![0; len]),
+            Self::U16(_) => Self::U16(vec![0; len]),
+            Self::U32(_) => Self::U32(vec![0; len]),
+            Self::F32(_) => Self::F32(vec![0.0; len]),
         }
     }
 }
@@ -187,11 +226,24 @@ impl PanoFrame {
         &self.channels
     }
 
+    /// `name:type×components,…` of the channels, in order (the layout its points will carry).
+    pub(crate) fn layout(&self) -> String {
+        self.channels.iter().map(Channel::layout).collect::<Vec<_>>().join(",")
+    }
+
     /// Unprojects every valid pixel to a world-frame point, carrying its class and channels.
     ///
     /// A pixel becomes a point iff its depth is a valid return and its class is not void (0): Pathdreamer
     /// drops void points from its semantic memory, and here one point set serves every channel.
     pub fn unproject(&self, threads: Threads) -> PointCloud {
+        let mut cloud = PointCloud::default();
+        self.unproject_into(threads, &mut cloud);
+        cloud
+    }
+
+    /// [`Self::unproject`] into an existing cloud, reusing its buffers (fresh pages cost about as much as the
+    /// projection itself).
+    pub fn unproject_into(&self, threads: Threads, cloud: &mut PointCloud) {
         let (w, h) = (self.size.width(), self.size.height());
         // Per-column world-frame horizontal direction (cos, sin of φ(u) − ψ) and per-row (sin ε, cos ε):
         // p_world = t + r·(sin ε·cos(φ−ψ), sin ε·sin(φ−ψ), cos ε) = t + R_z(−ψ)·p_pano.
@@ -204,54 +256,64 @@ impl PanoFrame {
             })
             .collect();
         let t = self.pose.position;
-        let row_points = |v: usize, out: &mut Vec<(Point3<f64>, u32)>| {
+        // One row's valid points and their source pixel indices (for the class and channel gather).
+        let row_points = |v: usize, points: &mut Vec<Point3<f64>>, pixels: &mut Vec<u32>| {
             let eps = self.size.row_polar(v);
             let (sin_eps, cos_eps) = (eps.sin(), eps.cos());
             let base = v * w;
-            for (u, col) in columns.iter().enumerate() {
-                let i = base + u;
-                let r = f64::from(self.depth_m[i]);
-                if !is_valid_range(r) || self.semantic[i] == 0 {
+            let depth = &self.depth_m[base..base + w];
+            let semantic = &self.semantic[base..base + w];
+            for (u, ((col, &d), &class)) in columns.iter().zip(depth).zip(semantic).enumerate() {
+                let r = f64::from(d);
+                if !is_valid_range(r) || class == 0 {
                     continue;
                 }
                 let horizontal = r * sin_eps;
-                out.push((
-                    Point3::new(t.x + horizontal * col[0], t.y + horizontal * col[1], t.z + r * cos_eps),
-                    i as u32,
-                ));
+                points.push(Point3::new(t.x + horizontal * col[0], t.y + horizontal * col[1], t.z + r * cos_eps));
+                pixels.push((base + u) as u32);
             }
         };
-        let points: Vec<(Point3<f64>, u32)> = match threads {
+        cloud.points_in_world.clear();
+        cloud.semantic.clear();
+        if cloud.layout() == self.layout() {
+            cloud.channels.iter_mut().for_each(|c| c.data.clear());
+        } else {
+            cloud.channels = self
+                .channels
+                .iter()
+                .map(|c| Channel::new(c.name.clone(), c.components, c.data.zeros_like(0)))
+                .collect();
+        }
+        let append = |cloud: &mut PointCloud, pixels: &[u32]| {
+            cloud.semantic.extend(pixels.iter().map(|&i| self.semantic[i as usize]));
+            for (dst, src) in cloud.channels.iter_mut().zip(&self.channels) {
+                dst.data.extend_gather(&src.data, pixels, src.components);
+            }
+        };
+        match threads {
             Threads::Single => {
-                let mut out = Vec::with_capacity(self.size.pixels());
-                (0..h).for_each(|v| row_points(v, &mut out));
-                out
+                let mut pixels = Vec::with_capacity(w);
+                for v in 0..h {
+                    pixels.clear();
+                    row_points(v, &mut cloud.points_in_world, &mut pixels);
+                    append(cloud, &pixels);
+                }
             }
             Threads::Rayon => {
-                let rows: Vec<Vec<(Point3<f64>, u32)>> = (0..h)
+                let rows: Vec<(Vec<Point3<f64>>, Vec<u32>)> = (0..h)
                     .into_par_iter()
                     .map(|v| {
-                        let mut out = Vec::with_capacity(w);
-                        row_points(v, &mut out);
-                        out
+                        let (mut points, mut pixels) = (Vec::with_capacity(w), Vec::with_capacity(w));
+                        row_points(v, &mut points, &mut pixels);
+                        (points, pixels)
                     })
                     .collect();
-                rows.concat()
-            }
-        };
-        let semantic = points.iter().map(|(_, i)| self.semantic[*i as usize]).collect();
-        let channels = self
-            .channels
-            .iter()
-            .map(|c| {
-                let mut data = c.data.empty_like(points.len() * c.components);
-                for (_, i) in &points {
-                    data.push_from(&c.data, *i as usize, c.components);
+                for (points, pixels) in rows {
+                    cloud.points_in_world.extend_from_slice(&points);
+                    append(cloud, &pixels);
                 }
-                Channel::new(c.name.clone(), c.components, data)
-            })
-            .collect();
-        PointCloud { points_in_world: points.into_iter().map(|(p, _)| p).collect(), semantic, channels }
+            }
+        }
     }
 }
 

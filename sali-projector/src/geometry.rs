@@ -160,9 +160,10 @@ impl PanoPose {
 /// Integer target pixel of a point, exactly as Pathdreamer's `int(u*)`, `int(v*)`, without calling `atan2`
 /// or `acos` per point.
 ///
-/// A cheap polynomial guesses the column and row; exact half-plane and cosine tests against precomputed pixel
-/// borders then correct the guess, so the answer agrees with truncating the `atan2`/`acos` formula of
-/// [`PanoSize::continuous_pixel`] except within floating-point rounding of a border.
+/// A lookup table indexed by a cheap monotone stand-in for the angle (the "diamond angle" for the heading,
+/// z/r for the polar angle) guesses the column and row; exact half-plane and cosine tests against precomputed
+/// pixel borders then correct the guess, so the answer agrees with truncating the `atan2`/`acos` formula of
+/// [`PanoSize::continuous_pixel`] except within floating-point rounding of a border (tested by proptest).
 /// Two deliberate differences from Pathdreamer: u* = W (a point exactly along the pano's −y axis) wraps to
 /// column 0, and v* = H (straight down) lands in row H − 1; Pathdreamer drops both into its pixel-(0,0) bucket.
 #[derive(Debug, Clone)]
@@ -172,7 +173,14 @@ pub struct PixelLocator {
     column_borders: Vec<[f64; 2]>,
     /// cos(πk/H) of the top border of row k, k = 0..=H.
     row_border_cos: Vec<f64>,
+    /// Column guess per bin of the diamond angle p ∈ (0, 4].
+    column_guess: Vec<u32>,
+    /// Row guess per bin of cos ε ∈ [−1, 1].
+    row_guess: Vec<u32>,
 }
+
+/// Guess-table bins per pixel: the guess is off by one column or row for about 1/32 of points.
+const BINS_PER_PIXEL: usize = 32;
 
 /// A point's target pixel and range.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -185,8 +193,36 @@ pub struct TargetPixel {
     pub range_m: f64,
 }
 
+/// Monotone stand-in for the heading θ = atan2(x, y) ∈ (−π, π]: p ∈ (0, 4], one division, no trig.
+#[inline(always)]
+fn diamond_angle(x: f64, y: f64) -> f64 {
+    let s = x / (x.abs() + y.abs());
+    if y >= 0.0 {
+        2.0 + s
+    } else if x >= 0.0 {
+        4.0 - s
+    } else {
+        -s
+    }
+}
+
+/// Inverse of [`diamond_angle`]: the heading with diamond angle p.
+fn heading_of_diamond(p: f64) -> f64 {
+    let (x, y) = if (1.0..=3.0).contains(&p) {
+        let s = p - 2.0;
+        (s, 1.0 - s.abs())
+    } else if p > 3.0 {
+        let s = 4.0 - p;
+        (s, -(1.0 - s))
+    } else {
+        let s = -p;
+        (s, -(1.0 + s))
+    };
+    x.atan2(y)
+}
+
 impl PixelLocator {
-    /// Border tables for one panorama size.
+    /// Border and guess tables for one panorama size.
     pub fn new(size: PanoSize) -> Self {
         let (w, h) = (size.width(), size.height());
         let pi = std::f64::consts::PI;
@@ -197,7 +233,23 @@ impl PixelLocator {
             })
             .collect();
         let row_border_cos = (0..=h).map(|k| (pi * k as f64 / h as f64).cos()).collect();
-        Self { size, column_borders, row_border_cos }
+        let column_bins = BINS_PER_PIXEL * w;
+        let column_guess = (0..column_bins)
+            .map(|i| {
+                let p = 4.0 * (i as f64 + 0.5) / column_bins as f64;
+                let u = ((heading_of_diamond(p) + pi) / (2.0 * pi) * w as f64) as usize;
+                u.min(w - 1) as u32
+            })
+            .collect();
+        let row_bins = BINS_PER_PIXEL * h;
+        let row_guess = (0..row_bins)
+            .map(|i| {
+                let c = -1.0 + 2.0 * (i as f64 + 0.5) / row_bins as f64;
+                let v = (c.acos() / pi * h as f64) as usize;
+                v.min(h - 1) as u32
+            })
+            .collect();
+        Self { size, column_borders, row_border_cos, column_guess, row_guess }
     }
 
     /// The panorama size these tables are for.
@@ -206,17 +258,17 @@ impl PixelLocator {
     }
 
     /// Pixel of a point given in the target pano frame; `None` for the camera centre.
-    #[inline]
+    #[inline(always)]
     pub fn locate(&self, point_in_pano: &Point3<f64>) -> Option<TargetPixel> {
         let [x, y, z] = [point_in_pano.x, point_in_pano.y, point_in_pano.z];
         let range_m = (x * x + y * y + z * z).sqrt();
         if range_m.is_nan() || range_m <= 0.0 {
             return None;
         }
-        Some(TargetPixel { u: self.column(x, y), v: self.row(z / range_m, x, y, z), range_m })
+        Some(TargetPixel { u: self.column(x, y), v: self.row(z / range_m), range_m })
     }
 
-    #[inline]
+    #[inline(always)]
     fn column(&self, x: f64, y: f64) -> usize {
         let w = self.size.width();
         if x == 0.0 && y == 0.0 {
@@ -225,10 +277,9 @@ impl PixelLocator {
             let u = (h / (2.0 * std::f64::consts::PI) * w as f64) as usize;
             return u % w;
         }
-        // Guess from a cheap atan2 (error < 0.002 rad, well under one column for W ≤ 3000).
-        let theta = approx_atan2(x, y);
-        let guess = ((theta + std::f64::consts::PI) * (w as f64 / (2.0 * std::f64::consts::PI))) as isize;
-        let mut u = guess.clamp(0, w as isize - 1) as usize;
+        let bins = self.column_guess.len();
+        let bin = ((diamond_angle(x, y) * 0.25 * bins as f64) as usize).min(bins - 1);
+        let mut u = self.column_guess[bin] as usize;
         // Heading ≥ θ_k ⇔ sin(θ − θ_k) ≥ 0 ⇔ x·cos θ_k − y·sin θ_k ≥ 0 (valid near the border).
         let at_or_after = |k: usize| {
             let [s, c] = self.column_borders[k];
@@ -244,13 +295,12 @@ impl PixelLocator {
         if u == w { 0 } else { u }
     }
 
-    #[inline]
-    fn row(&self, cos_polar: f64, x: f64, y: f64, z: f64) -> usize {
+    #[inline(always)]
+    fn row(&self, cos_polar: f64) -> usize {
         let h = self.size.height();
-        let rho = (x * x + y * y).sqrt();
-        let polar = approx_atan2(rho, z);
-        let guess = (polar * (h as f64 / std::f64::consts::PI)) as isize;
-        let mut v = guess.clamp(0, h as isize - 1) as usize;
+        let bins = self.row_guess.len();
+        let bin = (((cos_polar + 1.0) * 0.5 * bins as f64).max(0.0) as usize).min(bins - 1);
+        let mut v = self.row_guess[bin] as usize;
         // ε ≥ ε_k ⇔ cos ε ≤ cos ε_k (cos is decreasing on [0, π]); the same cos ε = z/r Pathdreamer feeds acos.
         while v > 0 && cos_polar > self.row_border_cos[v] {
             v -= 1;
@@ -262,37 +312,22 @@ impl PixelLocator {
     }
 }
 
-/// atan2(y, x) to within 0.0015 rad, branch-light; only used to guess a pixel that exact tests then fix.
-#[inline]
-fn approx_atan2(y: f64, x: f64) -> f64 {
-    use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
-    let (ax, ay) = (x.abs(), y.abs());
-    let (num, den, swapped) = if ay > ax { (ax, ay, true) } else { (ay, ax, false) };
-    let t = if den > 0.0 { num / den } else { 0.0 };
-    // atan(t) on [0, 1]: π/4·t − t(t − 1)(0.2447 + 0.0663t).
-    let mut a = FRAC_PI_4 * t - t * (t - 1.0) * (0.2447 + 0.0663 * t);
-    if swapped {
-        a = FRAC_PI_2 - a;
-    }
-    if x < 0.0 {
-        a = PI - a;
-    }
-    if y < 0.0 { -a } else { a }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
-    fn approx_atan2_is_close_everywhere() {
-        let mut worst: f64 = 0.0;
-        for i in 0..10_000 {
-            let a = -std::f64::consts::PI + 2.0 * std::f64::consts::PI * (i as f64 + 0.5) / 10_000.0;
-            let (y, x) = (a.sin() * 3.0, a.cos() * 3.0);
-            worst = worst.max((approx_atan2(y, x) - y.atan2(x)).abs());
+    fn diamond_angle_is_monotone_and_inverts() {
+        let mut last = 0.0;
+        for i in 1..=10_000 {
+            let theta = -std::f64::consts::PI + 2.0 * std::f64::consts::PI * i as f64 / 10_000.0;
+            let p = diamond_angle(theta.sin() * 2.5, theta.cos() * 2.5);
+            assert!(p > last && p <= 4.0, "not increasing at θ = {theta}: {p} after {last}");
+            last = p;
+            let back = heading_of_diamond(p);
+            let wrapped = (back - theta + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI);
+            assert!((wrapped - std::f64::consts::PI).abs() < 1e-12, "θ = {theta}, back {back}");
         }
-        assert!(worst < 0.0016, "worst error {worst}");
     }
 
     #[test]

@@ -14,7 +14,7 @@
 //!
 //! ```
 //! use nalgebra::Point3;
-//! use sali_projector::{BoxRoom, FrameKind, History, PanoPose, PanoSize, PixelLocator, Threads};
+//! use sali_projector::{BoxRoom, FrameKind, History, PanoPose, PanoSize, Splatter, Threads};
 //!
 //! let size = PanoSize::new(32)?;
 //! let room = BoxRoom::new(Point3::new(-3.0, -2.0, 0.0), Point3::new(3.0, 4.0, 2.8));
@@ -22,7 +22,7 @@
 //! let mut history = History::new(2);
 //! history.push_frame(FrameKind::Real, &seen, Threads::Single)?;
 //! let target = PanoPose::new(Point3::new(0.5, 1.0, 1.5), 0.3)?;
-//! let guidance = history.render(&target, &PixelLocator::new(size), Threads::Single)?;
+//! let guidance = history.render(&target, &mut Splatter::new(size), Threads::Single)?;
 //! assert!(guidance.valid().iter().filter(|&&v| v).count() > size.pixels() / 2);
 //! # Ok::<(), sali_projector::ProjectorError>(())
 //! ```
@@ -39,7 +39,7 @@ pub use error::{ProjectorError, Result};
 pub use geometry::{
     ContinuousPixel, DEPTH_SCALE_M, PanoPose, PanoSize, PixelLocator, TargetPixel, Z_TOLERANCE_M, is_valid_range,
 };
-pub use splat::{FrameKind, Guidance, History, MAX_POINTS_PER_TIER, splat};
+pub use splat::{FrameKind, Guidance, History, MAX_POINTS_PER_TIER, Splatter, splat};
 pub use synthetic::{Block, BoxRoom, RayHit};
 
 /// How much of the machine a call may use; both give bit-identical results.

@@ -103,6 +103,8 @@ impl Guidance {
 }
 
 /// Splats real clouds, then lets imagined clouds fill the pixels no real point won, into the pano at `target`.
+///
+/// Allocates its scratch buffers on every call; use a [`Splatter`] to reuse them.
 pub fn splat(
     real: &[&PointCloud],
     imagined: &[&PointCloud],
@@ -110,63 +112,137 @@ pub fn splat(
     locator: &PixelLocator,
     threads: Threads,
 ) -> Result<Guidance> {
-    let all: Vec<&PointCloud> = real.iter().chain(imagined).copied().collect();
-    if let Some(first) = all.first() {
-        let expected = first.layout();
-        if let Some(other) = all.iter().find(|c| c.layout() != expected) {
-            return Err(ProjectorError::ChannelMismatch { expected, found: other.layout() });
+    Splatter::with_locator(locator.clone()).splat(real, imagined, target, threads)
+}
+
+/// The z-buffer splatter for one target size, keeping its scratch buffers between calls.
+#[derive(Debug)]
+pub struct Splatter {
+    locator: PixelLocator,
+    hits: Vec<Hit>,
+    real: ZBuffer,
+    imagined: ZBuffer,
+    /// (cloud slot, local point index) of each pixel's winner; slot u32::MAX for empty pixels.
+    winners: Vec<(u32, u32)>,
+}
+
+impl Splatter {
+    /// A splatter for target panoramas of `size`.
+    pub fn new(size: PanoSize) -> Self {
+        Self::with_locator(PixelLocator::new(size))
+    }
+
+    /// A splatter using existing locator tables.
+    pub fn with_locator(locator: PixelLocator) -> Self {
+        Self { locator, hits: Vec::new(), real: ZBuffer::default(), imagined: ZBuffer::default(), winners: Vec::new() }
+    }
+
+    /// The target size.
+    pub fn size(&self) -> PanoSize {
+        self.locator.size()
+    }
+
+    /// Splats into a new [`Guidance`] (see [`splat`]).
+    pub fn splat(
+        &mut self,
+        real: &[&PointCloud],
+        imagined: &[&PointCloud],
+        target: &PanoPose,
+        threads: Threads,
+    ) -> Result<Guidance> {
+        let mut out = Guidance::empty(self.size());
+        self.splat_into(real, imagined, target, threads, &mut out)?;
+        Ok(out)
+    }
+
+    /// Splats into `out`, reusing its buffers; on error `out` is left unchanged.
+    pub fn splat_into(
+        &mut self,
+        real: &[&PointCloud],
+        imagined: &[&PointCloud],
+        target: &PanoPose,
+        threads: Threads,
+        out: &mut Guidance,
+    ) -> Result<()> {
+        let all: Vec<&PointCloud> = real.iter().chain(imagined).copied().collect();
+        if let Some(first) = all.first() {
+            let expected = first.layout();
+            if let Some(other) = all.iter().find(|c| c.layout() != expected) {
+                return Err(ProjectorError::ChannelMismatch { expected, found: other.layout() });
+            }
+        }
+        for clouds in [real, imagined] {
+            let points = clouds.iter().map(|c| c.len()).sum::<usize>();
+            if points > MAX_POINTS_PER_TIER {
+                return Err(ProjectorError::TooManyPoints { points, max: MAX_POINTS_PER_TIER });
+            }
+        }
+        let Self { locator, hits, real: real_z, imagined: imagined_z, winners } = self;
+        real_z.build(hits, real, target, locator, None, threads);
+        imagined_z.build(hits, imagined, target, locator, Some(&real_z.keys), threads);
+
+        let size = locator.size();
+        let n = size.pixels();
+        out.size = size;
+        for buf in [&mut out.valid, &mut out.imagined] {
+            buf.clear();
+            buf.resize(n, false);
+        }
+        out.depth_m.clear();
+        out.depth_m.resize(n, 0.0);
+        out.semantic.clear();
+        out.semantic.resize(n, 0);
+        winners.clear();
+        winners.resize(n, (u32::MAX, 0));
+        for (i, winner) in winners.iter_mut().enumerate() {
+            let (tier, slot_base, from_imagined) = match (real_z.key(i), imagined_z.key(i)) {
+                (k, _) if k != 0 => (&*real_z, 0, false),
+                (_, k) if k != 0 => (&*imagined_z, real.len(), true),
+                _ => continue,
+            };
+            let key = tier.key(i);
+            out.depth_m[i] = tier.zmin_m(i) as f32;
+            out.semantic[i] = key_class(key);
+            out.valid[i] = true;
+            out.imagined[i] = from_imagined;
+            let point = key_point(key);
+            let cloud = tier.offsets.partition_point(|&o| o <= point) - 1;
+            *winner = ((slot_base + cloud) as u32, (point - tier.offsets[cloud]) as u32);
+        }
+        let layout = all.first().map(|c| c.layout()).unwrap_or_default();
+        let out_layout = out.channels.iter().map(Channel::layout).collect::<Vec<_>>().join(",");
+        if layout != out_layout {
+            out.channels = all
+                .first()
+                .map(|c| {
+                    c.channels()
+                        .iter()
+                        .map(|ch| Channel::new(ch.name.clone(), ch.components, ch.data.zeros_like(0)))
+                        .collect()
+                })
+                .unwrap_or_default();
+        }
+        for (c, channel) in out.channels.iter_mut().enumerate() {
+            let sources: Vec<&crate::ChannelData> = all.iter().map(|cloud| &cloud.channels()[c].data).collect();
+            channel.data.fill_winners(&sources, winners, channel.components);
+        }
+        Ok(())
+    }
+}
+
+impl Guidance {
+    /// An all-empty bundle (every pixel invalid).
+    pub fn empty(size: PanoSize) -> Self {
+        let n = size.pixels();
+        Self {
+            size,
+            depth_m: vec![0.0; n],
+            semantic: vec![0; n],
+            valid: vec![false; n],
+            imagined: vec![false; n],
+            channels: Vec::new(),
         }
     }
-    let real_tier = ZBuffer::build(real, target, locator, None, threads)?;
-    let imagined_tier = ZBuffer::build(imagined, target, locator, Some(&real_tier.keys), threads)?;
-
-    let size = locator.size();
-    let n = size.pixels();
-    let mut depth_m = vec![0.0f32; n];
-    let mut semantic = vec![0u8; n];
-    let mut valid = vec![false; n];
-    let mut imagined_mask = vec![false; n];
-    // (tier, global point index) of each pixel's winner, for the channel gather below.
-    let mut winners: Vec<Option<(usize, usize)>> = vec![None; n];
-    for i in 0..n {
-        let (tier_index, tier) = if real_tier.keys[i] != 0 {
-            (0, &real_tier)
-        } else if imagined_tier.keys[i] != 0 {
-            (1, &imagined_tier)
-        } else {
-            continue;
-        };
-        let key = tier.keys[i];
-        depth_m[i] = tier.zmin_m[i] as f32;
-        semantic[i] = key_class(key);
-        valid[i] = true;
-        imagined_mask[i] = tier_index == 1;
-        winners[i] = Some((tier_index, key_point(key)));
-    }
-    let tiers = [(real, &real_tier), (imagined, &imagined_tier)];
-    let channels = match all.first() {
-        None => Vec::new(),
-        Some(first) => first
-            .channels()
-            .iter()
-            .enumerate()
-            .map(|(c, template)| {
-                let mut data = template.data.empty_like(n * template.components);
-                for winner in &winners {
-                    match winner {
-                        Some((t, point)) => {
-                            let (clouds, tier) = tiers[*t];
-                            let (cloud, local) = tier.resolve(clouds, *point);
-                            data.push_from(&cloud.channels()[c].data, local, template.components);
-                        }
-                        None => data.push_zeros(template.components),
-                    }
-                }
-                Channel::new(template.name.clone(), template.components, data)
-            })
-            .collect(),
-    };
-    Ok(Guidance { size, depth_m, semantic, valid, imagined: imagined_mask, channels })
 }
 
 /// Winner key: class (8 bits) | inverted f32 range (31 bits) | inverted point index (25 bits).
@@ -187,16 +263,8 @@ fn key_point(key: u64) -> usize {
     MAX_POINTS_PER_TIER - 1 - (key & (MAX_POINTS_PER_TIER as u64 - 1)) as usize
 }
 
-/// One tier's z-buffer: min range and winner key per target pixel.
-struct ZBuffer {
-    zmin_m: Vec<f64>,
-    keys: Vec<u64>,
-    /// Start of each cloud in the tier's global point index.
-    offsets: Vec<usize>,
-}
-
-/// A located point: target pixel (u32::MAX when it cannot write) and range.
-#[derive(Clone, Copy)]
+/// A located point: target pixel (u32::MAX when it cannot write), class and range.
+#[derive(Debug, Clone, Copy)]
 struct Hit {
     pixel: u32,
     class: u8,
@@ -205,23 +273,46 @@ struct Hit {
 
 const NO_HIT: Hit = Hit { pixel: u32::MAX, class: 0, range_m: 0.0 };
 
+/// One tier's z-buffer: min range (f64 bits) and winner key per target pixel. Atomics so the rayon path can
+/// use fetch_min / fetch_max; the single-threaded path uses plain access through `get_mut`.
+#[derive(Debug, Default)]
+struct ZBuffer {
+    zmin_bits: Vec<AtomicU64>,
+    keys: Vec<AtomicU64>,
+    /// Start of each cloud in the tier's point index.
+    offsets: Vec<usize>,
+    /// False when the tier has no clouds (its buffers are then not reset).
+    active: bool,
+}
+
 impl ZBuffer {
+    fn key(&self, pixel: usize) -> u64 {
+        if self.active { self.keys[pixel].load(Ordering::Relaxed) } else { 0 }
+    }
+
+    fn zmin_m(&self, pixel: usize) -> f64 {
+        f64::from_bits(self.zmin_bits[pixel].load(Ordering::Relaxed))
+    }
+
     fn build(
+        &mut self,
+        hits: &mut Vec<Hit>,
         clouds: &[&PointCloud],
         target: &PanoPose,
         locator: &PixelLocator,
-        blocked: Option<&[u64]>,
+        blocked: Option<&[AtomicU64]>,
         threads: Threads,
-    ) -> Result<Self> {
+    ) {
+        self.active = !clouds.is_empty();
+        if !self.active {
+            return;
+        }
         let n = locator.size().pixels();
-        let mut offsets = Vec::with_capacity(clouds.len());
+        self.offsets.clear();
         let mut total = 0;
         for c in clouds {
-            offsets.push(total);
+            self.offsets.push(total);
             total += c.len();
-        }
-        if total > MAX_POINTS_PER_TIER {
-            return Err(ProjectorError::TooManyPoints { points: total, max: MAX_POINTS_PER_TIER });
         }
         let (cos_psi, sin_psi) = target.heading_cos_sin();
         let t = target.position;
@@ -238,7 +329,7 @@ impl ZBuffer {
             match locator.locate(&q) {
                 Some(px) if px.range_m < max_range => {
                     let pixel = px.v * w + px.u;
-                    if blocked.is_some_and(|b| b[pixel] != 0) {
+                    if blocked.is_some_and(|b| b[pixel].load(Ordering::Relaxed) != 0) {
                         NO_HIT
                     } else {
                         Hit { pixel: pixel as u32, class, range_m: px.range_m }
@@ -247,19 +338,43 @@ impl ZBuffer {
                 _ => NO_HIT,
             }
         };
-        let mut hits = vec![NO_HIT; total];
-        for (cloud, &offset) in clouds.iter().zip(&offsets) {
-            let out = &mut hits[offset..offset + cloud.len()];
-            let points = cloud.points_in_world();
-            let classes = cloud.semantic();
-            match threads {
-                Threads::Single => {
-                    for ((h, p), &c) in out.iter_mut().zip(points).zip(classes) {
+        hits.clear();
+        hits.resize(total, NO_HIT);
+        let empty_z = DEPTH_SCALE_M.to_bits();
+        if self.zmin_bits.len() != n {
+            self.zmin_bits = (0..n).map(|_| AtomicU64::new(empty_z)).collect();
+            self.keys = (0..n).map(|_| AtomicU64::new(0)).collect();
+        }
+        match threads {
+            Threads::Single => {
+                for (cloud, &offset) in clouds.iter().zip(&self.offsets) {
+                    let out = &mut hits[offset..offset + cloud.len()];
+                    for ((h, p), &c) in out.iter_mut().zip(cloud.points_in_world()).zip(cloud.semantic()) {
                         *h = locate(p, c);
                     }
                 }
-                Threads::Rayon => {
-                    const CHUNK: usize = 4096;
+                self.zmin_bits.iter_mut().for_each(|z| *z.get_mut() = empty_z);
+                self.keys.iter_mut().for_each(|k| *k.get_mut() = 0);
+                for h in hits.iter().filter(|h| h.pixel != u32::MAX) {
+                    let z = self.zmin_bits[h.pixel as usize].get_mut();
+                    *z = (*z).min(h.range_m.to_bits());
+                }
+                for (point, h) in hits.iter().enumerate() {
+                    if h.pixel == u32::MAX {
+                        continue;
+                    }
+                    let zmin = f64::from_bits(*self.zmin_bits[h.pixel as usize].get_mut());
+                    if h.range_m < zmin + Z_TOLERANCE_M {
+                        let k = self.keys[h.pixel as usize].get_mut();
+                        *k = (*k).max(winner_key(h.class, h.range_m, point));
+                    }
+                }
+            }
+            Threads::Rayon => {
+                const CHUNK: usize = 4096;
+                for (cloud, &offset) in clouds.iter().zip(&self.offsets) {
+                    let out = &mut hits[offset..offset + cloud.len()];
+                    let (points, classes) = (cloud.points_in_world(), cloud.semantic());
                     out.par_chunks_mut(CHUNK).enumerate().for_each(|(k, chunk)| {
                         let start = k * CHUNK;
                         let ps = &points[start..start + chunk.len()];
@@ -269,48 +384,25 @@ impl ZBuffer {
                         }
                     });
                 }
-            }
-        }
-        let (zmin_m, keys) = match threads {
-            Threads::Single => {
-                let mut zmin_m = vec![DEPTH_SCALE_M; n];
-                for h in hits.iter().filter(|h| h.pixel != u32::MAX) {
-                    let z = &mut zmin_m[h.pixel as usize];
-                    *z = z.min(h.range_m);
-                }
-                let mut keys = vec![0u64; n];
-                for (global, h) in hits.iter().enumerate() {
-                    if h.pixel != u32::MAX && h.range_m < zmin_m[h.pixel as usize] + Z_TOLERANCE_M {
-                        let k = &mut keys[h.pixel as usize];
-                        *k = (*k).max(winner_key(h.class, h.range_m, global));
-                    }
-                }
-                (zmin_m, keys)
-            }
-            Threads::Rayon => {
+                self.zmin_bits.par_iter().for_each(|z| z.store(empty_z, Ordering::Relaxed));
+                self.keys.par_iter().for_each(|k| k.store(0, Ordering::Relaxed));
                 // Positive f64s order like their bit patterns, so an integer fetch_min is a float min.
-                let zmin_bits: Vec<AtomicU64> = (0..n).map(|_| AtomicU64::new(DEPTH_SCALE_M.to_bits())).collect();
+                let zmin_bits = &self.zmin_bits;
                 hits.par_iter().filter(|h| h.pixel != u32::MAX).for_each(|h| {
                     zmin_bits[h.pixel as usize].fetch_min(h.range_m.to_bits(), Ordering::Relaxed);
                 });
-                let zmin_m: Vec<f64> = zmin_bits.into_iter().map(|z| f64::from_bits(z.into_inner())).collect();
-                let keys: Vec<AtomicU64> = (0..n).map(|_| AtomicU64::new(0)).collect();
-                hits.par_iter().enumerate().for_each(|(global, h)| {
-                    if h.pixel != u32::MAX && h.range_m < zmin_m[h.pixel as usize] + Z_TOLERANCE_M {
-                        let key = winner_key(h.class, h.range_m, global);
-                        keys[h.pixel as usize].fetch_max(key, Ordering::Relaxed);
+                let keys = &self.keys;
+                hits.par_iter().enumerate().for_each(|(point, h)| {
+                    if h.pixel == u32::MAX {
+                        return;
+                    }
+                    let zmin = f64::from_bits(zmin_bits[h.pixel as usize].load(Ordering::Relaxed));
+                    if h.range_m < zmin + Z_TOLERANCE_M {
+                        keys[h.pixel as usize].fetch_max(winner_key(h.class, h.range_m, point), Ordering::Relaxed);
                     }
                 });
-                (zmin_m, keys.into_iter().map(AtomicU64::into_inner).collect())
             }
-        };
-        Ok(Self { zmin_m, keys, offsets })
-    }
-
-    /// The cloud and local index of a tier-global point index.
-    fn resolve<'a>(&self, clouds: &[&'a PointCloud], global: usize) -> (&'a PointCloud, usize) {
-        let cloud = self.offsets.partition_point(|&o| o <= global) - 1;
-        (clouds[cloud], global - self.offsets[cloud])
+        }
     }
 }
 
@@ -327,13 +419,18 @@ impl History {
         Self { max_frames, frames: VecDeque::with_capacity(max_frames + 1) }
     }
 
-    /// Adds a cloud; errors if its channels differ from the clouds already held.
-    pub fn push(&mut self, kind: FrameKind, cloud: PointCloud) -> Result<()> {
-        if let Some((_, first)) = self.frames.front()
-            && first.layout() != cloud.layout()
-        {
-            return Err(ProjectorError::ChannelMismatch { expected: first.layout(), found: cloud.layout() });
+    fn check_layout(&self, layout: String) -> Result<()> {
+        match self.frames.front() {
+            Some((_, first)) if first.layout() != layout => {
+                Err(ProjectorError::ChannelMismatch { expected: first.layout(), found: layout })
+            }
+            _ => Ok(()),
         }
+    }
+
+    /// Adds a cloud; errors (keeping every frame) if its channels differ from the clouds already held.
+    pub fn push(&mut self, kind: FrameKind, cloud: PointCloud) -> Result<()> {
+        self.check_layout(cloud.layout())?;
         self.frames.push_back((kind, cloud));
         while self.frames.len() > self.max_frames {
             self.frames.pop_front();
@@ -341,9 +438,16 @@ impl History {
         Ok(())
     }
 
-    /// Unprojects a frame and adds it.
+    /// Unprojects a frame and adds it, reusing the buffers of the frame it evicts.
     pub fn push_frame(&mut self, kind: FrameKind, frame: &PanoFrame, threads: Threads) -> Result<()> {
-        self.push(kind, frame.unproject(threads))
+        self.check_layout(frame.layout())?;
+        let mut cloud = if self.frames.len() >= self.max_frames {
+            self.frames.pop_front().map(|(_, c)| c).unwrap_or_default()
+        } else {
+            PointCloud::default()
+        };
+        frame.unproject_into(threads, &mut cloud);
+        self.push(kind, cloud)
     }
 
     /// Number of frames held.
@@ -356,9 +460,23 @@ impl History {
         self.frames.is_empty()
     }
 
+    fn clouds(&self, kind: FrameKind) -> Vec<&PointCloud> {
+        self.frames.iter().filter(|(k, _)| *k == kind).map(|(_, c)| c).collect()
+    }
+
     /// The guidance panorama at `target`.
-    pub fn render(&self, target: &PanoPose, locator: &PixelLocator, threads: Threads) -> Result<Guidance> {
-        let of_kind = |kind| self.frames.iter().filter(move |(k, _)| *k == kind).map(|(_, c)| c).collect::<Vec<_>>();
-        splat(&of_kind(FrameKind::Real), &of_kind(FrameKind::Imagined), target, locator, threads)
+    pub fn render(&self, target: &PanoPose, splatter: &mut Splatter, threads: Threads) -> Result<Guidance> {
+        splatter.splat(&self.clouds(FrameKind::Real), &self.clouds(FrameKind::Imagined), target, threads)
+    }
+
+    /// [`Self::render`] into an existing bundle, reusing its buffers.
+    pub fn render_into(
+        &self,
+        target: &PanoPose,
+        splatter: &mut Splatter,
+        threads: Threads,
+        out: &mut Guidance,
+    ) -> Result<()> {
+        splatter.splat_into(&self.clouds(FrameKind::Real), &self.clouds(FrameKind::Imagined), target, threads, out)
     }
 }

@@ -6,7 +6,7 @@ use std::error::Error;
 use nalgebra::{Point3, Vector3};
 use sali_projector::{
     Channel, ChannelData, FrameKind, History, PanoFrame, PanoPose, PanoSize, PixelLocator, PointCloud, ProjectorError,
-    Threads, splat,
+    Splatter, Threads, splat,
 };
 
 type TestResult = Result<(), Box<dyn Error>>;
@@ -135,7 +135,7 @@ fn imagined_points_only_fill_pixels_without_real_points() -> TestResult {
     let mut history = History::new(2);
     history.push(FrameKind::Real, real)?;
     history.push(FrameKind::Imagined, imagined)?;
-    let g = history.render(&origin()?, &PixelLocator::new(size256()?), Threads::Single)?;
+    let g = history.render(&origin()?, &mut Splatter::new(size256()?), Threads::Single)?;
     let (a, b) = (128 * 512 + 384, 128 * 512 + 256);
     assert_eq!((g.semantic()[a], g.imagined()[a]), (2, false));
     assert!((g.depth_m()[a] - 3.0).abs() < 1e-6);
@@ -151,7 +151,7 @@ fn history_keeps_the_last_k_frames() -> TestResult {
         history.push(FrameKind::Real, PointCloud::from_points(vec![Point3::new(1.0, f64::from(k), 0.0)], vec![k])?)?;
     }
     assert_eq!(history.len(), 2);
-    let g = history.render(&origin()?, &PixelLocator::new(size256()?), Threads::Single)?;
+    let g = history.render(&origin()?, &mut Splatter::new(size256()?), Threads::Single)?;
     let classes: Vec<u8> = g.semantic().iter().copied().filter(|&c| c != 0).collect();
     assert_eq!(classes.len(), 2);
     assert!(!classes.contains(&1), "the oldest frame was evicted");
@@ -234,5 +234,49 @@ fn extra_channels_are_carried() -> TestResult {
         }
         other => return Err(format!("feat channel missing: {other:?}").into()),
     }
+    Ok(())
+}
+
+#[test]
+fn reused_buffers_give_the_same_bundle_as_fresh_ones() -> TestResult {
+    // A big busy scene, then a sparse one with other channels and an imagined tier, through one Splatter:
+    // nothing of the first call may leak into the second.
+    let size = PanoSize::new(48)?;
+    let room = crate::common::furnished_room();
+    let seen = room.render(size, PanoPose::new(Point3::new(0.0, 0.0, 1.5), 0.3)?)?;
+    let target = PanoPose::new(Point3::new(0.5, 1.0, 1.4), -1.0)?;
+    let mut splatter = Splatter::new(size);
+    for threads in [Threads::Single, Threads::Rayon] {
+        let mut out = splatter.splat(&[&seen.unproject(threads)], &[], &target, threads)?;
+        let sparse = PointCloud::from_points(vec![Point3::new(1.5, 1.0, 1.4)], vec![3])?.with_channel(Channel::new(
+            "feat",
+            1,
+            ChannelData::F32(vec![0.5]),
+        ))?;
+        let sparse_imagined = PointCloud::from_points(vec![Point3::new(0.5, -1.0, 1.4)], vec![4])?
+            .with_channel(Channel::new("feat", 1, ChannelData::F32(vec![0.25])))?;
+        splatter.splat_into(&[&sparse], &[&sparse_imagined], &target, threads, &mut out)?;
+        let fresh = splat(&[&sparse], &[&sparse_imagined], &target, &PixelLocator::new(size), threads)?;
+        assert_eq!(out, fresh, "{threads:?}");
+        assert_eq!(out.valid().iter().filter(|&&v| v).count(), 2);
+    }
+    // History reuses the evicted frame's buffers: same result as a history that only ever held the last two.
+    let poses = [(0.0, 0.0, 0.0), (1.0, 0.5, 1.2), (-1.0, 1.0, -2.0)];
+    let frames: Vec<PanoFrame> = poses
+        .iter()
+        .map(|&(x, y, h)| room.render(size, PanoPose::new(Point3::new(x, y, 1.5), h)?))
+        .collect::<Result<_, _>>()?;
+    let mut reused = History::new(2);
+    let mut fresh = History::new(2);
+    for f in &frames {
+        reused.push_frame(FrameKind::Real, f, Threads::Single)?;
+    }
+    for f in &frames[1..] {
+        fresh.push(FrameKind::Real, f.unproject(Threads::Single))?;
+    }
+    assert_eq!(
+        reused.render(&target, &mut splatter, Threads::Single)?,
+        fresh.render(&target, &mut Splatter::new(size), Threads::Single)?
+    );
     Ok(())
 }

@@ -8,7 +8,7 @@ use sali_projector::io::{
     FramePaths, read_depth_png, read_frame, read_rgb_png, read_semantic_png, write_depth_png, write_guidance,
     write_rgb_png, write_semantic_png,
 };
-use sali_projector::{FrameKind, History, PanoPose, PanoSize, PixelLocator, ProjectorError, Threads};
+use sali_projector::{FrameKind, History, PanoPose, PanoSize, ProjectorError, Splatter, Threads};
 
 use crate::common;
 
@@ -99,7 +99,7 @@ fn frame_on_disk_to_guidance_on_disk() -> TestResult {
     let frame = read_frame(&paths, pose)?;
     let mut history = History::new(1);
     history.push_frame(FrameKind::Real, &frame, Threads::Single)?;
-    let guidance = history.render(&pose, &PixelLocator::new(size), Threads::Single)?;
+    let guidance = history.render(&pose, &mut Splatter::new(size), Threads::Single)?;
     let out = dir.path().join("out");
     let written = write_guidance(&out, &guidance)?;
     assert_eq!(written.len(), 4);
