@@ -48,9 +48,21 @@ impl ChannelData {
     /// Appends elements `indices` (each `components` values wide) of `src` (same variant) to `self`.
     pub(crate) fn extend_gather(&mut self, src: &Self, indices: &[u32], components: usize) {
         fn pick<T: Copy>(dst: &mut Vec<T>, src: &[T], indices: &[u32], components: usize) {
-            for &i in indices {
-                let start = i as usize * components;
-                dst.extend_from_slice(&src[start..start + components]);
+            // Fixed-size copies for the common widths: a runtime-length copy is a memcpy call per element.
+            match components {
+                1 => dst.extend(indices.iter().map(|&i| src[i as usize])),
+                3 => {
+                    for &i in indices {
+                        let s = 3 * i as usize;
+                        dst.extend_from_slice(&[src[s], src[s + 1], src[s + 2]]);
+                    }
+                }
+                _ => {
+                    for &i in indices {
+                        let start = i as usize * components;
+                        dst.extend_from_slice(&src[start..start + components]);
+                    }
+                }
             }
         }
         match (self, src) {
@@ -82,7 +94,15 @@ impl ChannelData {
             for (i, &(slot, local)) in winners.iter().enumerate() {
                 if let Some(src) = srcs.get(slot as usize) {
                     let (d, s) = (i * components, local as usize * components);
-                    dst[d..d + components].copy_from_slice(&src[s..s + components]);
+                    // Fixed-size copies for the common widths (see `extend_gather`).
+                    match components {
+                        1 => dst[d] = src[s],
+                        3 => {
+                            let [a, b, c] = [src[s], src[s + 1], src[s + 2]];
+                            dst[d..d + 3].copy_from_slice(&[a, b, c]);
+                        }
+                        _ => dst[d..d + components].copy_from_slice(&src[s..s + components]),
+                    }
                 }
             }
         }

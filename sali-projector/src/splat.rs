@@ -347,17 +347,18 @@ impl ZBuffer {
         }
         match threads {
             Threads::Single => {
+                self.zmin_bits.iter_mut().for_each(|z| *z.get_mut() = empty_z);
+                self.keys.iter_mut().for_each(|k| *k.get_mut() = 0);
+                // Locate and take the min range in one pass (one read of the points, one write of the hits).
                 for (cloud, &offset) in clouds.iter().zip(&self.offsets) {
                     let out = &mut hits[offset..offset + cloud.len()];
                     for ((h, p), &c) in out.iter_mut().zip(cloud.points_in_world()).zip(cloud.semantic()) {
                         *h = locate(p, c);
+                        if h.pixel != u32::MAX {
+                            let z = self.zmin_bits[h.pixel as usize].get_mut();
+                            *z = (*z).min(h.range_m.to_bits());
+                        }
                     }
-                }
-                self.zmin_bits.iter_mut().for_each(|z| *z.get_mut() = empty_z);
-                self.keys.iter_mut().for_each(|k| *k.get_mut() = 0);
-                for h in hits.iter().filter(|h| h.pixel != u32::MAX) {
-                    let z = self.zmin_bits[h.pixel as usize].get_mut();
-                    *z = (*z).min(h.range_m.to_bits());
                 }
                 for (point, h) in hits.iter().enumerate() {
                     if h.pixel == u32::MAX {
