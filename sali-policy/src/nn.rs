@@ -3,15 +3,20 @@
 //! Reference: `map_nav_src/models/vilmodel.py` (cshizhe/VLN-DUET @ 93e8b23), classes `BertSelfAttention`,
 //! `BertSelfOutput`, `BertOutAttention`, `ClsPrediction`.
 
-use candle_core::{D, Module, Tensor};
+use candle_core::{CpuStorage, CustomOp1, D, Layout, Shape, Tensor};
 
 use crate::error::Result;
 use crate::weights::{Init, Vb};
 
+/// Up to this many rows, `(W x^T)^T` is about twice as fast as `x W^T` in candle's CPU gemm (the
+/// global branch has ~8 tokens); above it the plain product wins or ties.
+const SMALL_ROWS: usize = 12;
+
 /// `y = x W^T + b` with PyTorch's `[out, in]` weight layout.
 #[derive(Debug, Clone)]
 pub struct Linear {
-    inner: candle_nn::Linear,
+    weight: Tensor,
+    bias: Tensor,
 }
 
 impl Linear {
@@ -19,17 +24,30 @@ impl Linear {
     pub fn load(vb: Vb, in_dim: usize, out_dim: usize) -> Result<Self> {
         let weight = vb.get(&[out_dim, in_dim], "weight", Init::Normal)?;
         let bias = vb.get(&[out_dim], "bias", Init::Zeros)?;
-        Ok(Self { inner: candle_nn::Linear::new(weight, Some(bias)) })
+        Ok(Self { weight, bias })
     }
 
     /// Build from tensors already sliced (the pano encoder's packed `in_proj_weight`).
     pub fn from_parts(weight: Tensor, bias: Tensor) -> Self {
-        Self { inner: candle_nn::Linear::new(weight, Some(bias)) }
+        Self { weight, bias }
     }
 
     /// Apply to `[.., in]`.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        Ok(self.inner.forward(x)?)
+        let dims = x.dims();
+        let in_dim = dims.last().copied().unwrap_or(0);
+        let rows = if in_dim == 0 { 0 } else { x.elem_count() / in_dim };
+        let mut out_dims = dims.to_vec();
+        if let Some(last) = out_dims.last_mut() {
+            *last = self.weight.dim(0)?;
+        }
+        let x2 = x.contiguous()?.reshape((rows, in_dim))?;
+        let y = if rows > 0 && rows <= SMALL_ROWS {
+            self.weight.matmul(&x2.t()?)?.t()?
+        } else {
+            x2.matmul(&self.weight.t()?)?
+        };
+        Ok(y.broadcast_add(&self.bias)?.reshape(out_dims)?)
     }
 }
 
@@ -200,7 +218,7 @@ impl Intermediate {
 
     /// `gelu_erf(dense(x))`.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        Ok(self.dense.forward(x)?.gelu_erf()?)
+        gelu(&self.dense.forward(x)?)
     }
 }
 
@@ -236,4 +254,79 @@ pub fn extend_neg_masks(masks: &Tensor) -> Result<Tensor> {
     let m = masks.to_dtype(candle_core::DType::F32)?;
     // (1 - m) * -10000 == m * 10000 - 10000 exactly for m in {0, 1}.
     Ok(m.affine(10000.0, -10000.0)?.reshape((b, 1, 1, l))?)
+}
+
+/// Exact-form GELU `0.5 x (1 + erf(x / sqrt 2))` (PyTorch's default, not the tanh one).
+///
+/// candle's `gelu_erf` evaluates erf in f64 at ~20 ns per element; this f32 kernel uses the
+/// Abramowitz-Stegun 7.1.26 erf (|error| <= 1.5e-7), about 5x faster and far inside the parity
+/// tolerances (the tanh form is off by 1e-4).
+pub fn gelu(x: &Tensor) -> Result<Tensor> {
+    if x.dtype() == candle_core::DType::F32 && x.device().is_cpu() {
+        Ok(x.contiguous()?.apply_op1_no_bwd(&GeluErfF32)?)
+    } else {
+        Ok(x.gelu_erf()?)
+    }
+}
+
+struct GeluErfF32;
+
+fn erf_f32(x: f32) -> f32 {
+    // Abramowitz & Stegun 7.1.26.
+    let a = x.abs();
+    let t = 1.0 / (1.0 + 0.327_591_1 * a);
+    let poly = t * (0.254_829_6 + t * (-0.284_496_74 + t * (1.421_413_8 + t * (-1.453_152_1 + t * 1.061_405_4))));
+    let y = 1.0 - poly * (-a * a).exp();
+    y.copysign(x)
+}
+
+impl CustomOp1 for GeluErfF32 {
+    fn name(&self) -> &'static str {
+        "gelu-erf-f32"
+    }
+
+    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
+        let CpuStorage::F32(data) = storage else { candle_core::bail!("gelu-erf-f32: not an f32 tensor") };
+        let gelu = |v: f32| 0.5 * v * (1.0 + erf_f32(v * std::f32::consts::FRAC_1_SQRT_2));
+        let out: Vec<f32> = match layout.contiguous_offsets() {
+            Some((start, end)) => data[start..end].iter().map(|&v| gelu(v)).collect(),
+            None => candle_core::bail!("gelu-erf-f32: non-contiguous input"),
+        };
+        Ok((CpuStorage::F32(out), layout.shape().clone()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::Device;
+
+    #[test]
+    fn fast_gelu_matches_candles_f64_erf_gelu() {
+        let xs: Vec<f32> = (-4000..=4000).map(|i| i as f32 * 0.0025).collect();
+        let x = Tensor::from_vec(xs, 8001, &Device::Cpu).expect("x");
+        let ours = gelu(&x).and_then(|t| Ok(t.to_vec1::<f32>()?)).expect("ours");
+        let theirs = x.gelu_erf().and_then(|t| t.to_vec1::<f32>()).expect("candle");
+        let max = ours.iter().zip(&theirs).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        assert!(max < 1e-6, "max abs diff {max}");
+        // And it is the erf form, not the tanh one: they differ by ~1e-4 around |x| = 2.
+        let tanh = x.gelu().and_then(|t| t.to_vec1::<f32>()).expect("tanh");
+        let gap = ours.iter().zip(&tanh).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        assert!(gap > 1e-4, "tanh gap {gap}");
+    }
+
+    #[test]
+    fn small_and_large_row_counts_give_the_same_linear() {
+        let dev = Device::Cpu;
+        let w = Tensor::from_vec((0..12).map(|i| i as f32 * 0.25 - 1.0).collect::<Vec<_>>(), (3, 4), &dev).expect("w");
+        let b = Tensor::new(&[0.5f32, -1.0, 2.0], &dev).expect("b");
+        let lin = Linear::from_parts(w, b);
+        let x =
+            Tensor::from_vec((0..80).map(|i| (i % 7) as f32 - 3.0).collect::<Vec<_>>(), (1, 20, 4), &dev).expect("x");
+        let big = lin.forward(&x).and_then(|t| Ok(t.to_vec3::<f32>()?)).expect("20 rows");
+        let small = lin.forward(&x.narrow(1, 0, 5).expect("5 rows")).and_then(|t| Ok(t.to_vec3::<f32>()?)).expect("5");
+        assert_eq!(&big[0][..5], &small[0][..]);
+        // Row 0 by hand: x = [-3, -2, -1, 0]; w row 0 = [-1, -0.75, -0.5, -0.25]; 3 + 1.5 + 0.5 + 0 + 0.5.
+        assert_eq!(small[0][0][0], 5.5);
+    }
 }
