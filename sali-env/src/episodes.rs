@@ -259,8 +259,12 @@ impl<'a> InstructionWriter<'a> {
         let n = stops.len();
         let heading = |i: usize| heading_between(stops[i].position, stops[i + 1].position);
         // Rooms along the path (a doorway viewpoint belongs to the room after it).
-        let room_of =
-            |i: usize| stops[i].room.or_else(|| stops.get(i + 1).and_then(|s| s.room)).or_else(|| stops[i - 1].room);
+        let room_of = |i: usize| {
+            stops[i]
+                .room
+                .or_else(|| stops.get(i + 1).and_then(|s| s.room))
+                .or_else(|| i.checked_sub(1).and_then(|p| stops[p].room))
+        };
         let first_room = room_of(0);
         let leaves = (1..n).any(|i| room_of(i) != first_room);
         let mut events = vec![Event::Start {
@@ -348,7 +352,25 @@ impl<'a> InstructionWriter<'a> {
             return Some(format!("{verb} {room} and {stop} {object}."));
         }
         let mut clauses: Vec<String> = Vec::new();
+        let mut previous_door = false;
         for event in &events {
+            // Mixed instructions leave out some doors and landmarks, as people do, to stay near R2R's length.
+            if style == Style::Mixed {
+                let skip = match event {
+                    Event::Door => rng.random_bool(0.6),
+                    Event::Pass { .. } => rng.random_bool(0.35),
+                    _ => false,
+                };
+                if skip {
+                    continue;
+                }
+            }
+            let door_again = previous_door && matches!(event, Event::Door);
+            previous_door = matches!(event, Event::Door) && things;
+            if door_again {
+                clauses.push("go through the next door".to_owned());
+                continue;
+            }
             let clause = match event {
                 Event::Start { turn, room, leaves } => {
                     let turn_words = match turn {

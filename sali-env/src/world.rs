@@ -1,0 +1,336 @@
+//! A whole procedural dataset: houses in splits, their graphs, R2R and REVERIE episodes, object visibility, and the
+//! writer of the official file layout (`cargo xtask gen-world`). Same seed ⇒ same bytes.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::Path;
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use sali_eval::{BBoxesFile, R2rEpisode, ReverieEpisode, ViewpointRecord};
+
+use crate::bboxes::{BBoxConfig, viewpoint_bboxes};
+use crate::episodes::{EpisodeConfig, EpisodeCounts, PathSampler, Style, house_episodes};
+use crate::error::{EnvError, Result, write_file};
+use crate::house::{House, HouseConfig};
+use crate::navgraph::{GraphConfig, NavGraph};
+use crate::render::Scene;
+
+/// A dataset split.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Split {
+    /// Training houses and paths.
+    Train,
+    /// New paths in the training houses.
+    ValSeen,
+    /// New houses.
+    ValUnseen,
+    /// New houses; written without goals, like the released test files.
+    Test,
+}
+
+impl Split {
+    /// Every split.
+    pub const ALL: [Split; 4] = [Split::Train, Split::ValSeen, Split::ValUnseen, Split::Test];
+
+    /// The file-name part (`R2R_<name>.json`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Split::Train => "train",
+            Split::ValSeen => "val_seen",
+            Split::ValUnseen => "val_unseen",
+            Split::Test => "test",
+        }
+    }
+}
+
+/// Sizes of a generated world.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WorldConfig {
+    /// Master seed.
+    pub seed: u64,
+    /// Houses of train (and val_seen).
+    pub train_houses: usize,
+    /// Houses of val_unseen.
+    pub val_unseen_houses: usize,
+    /// Houses of test.
+    pub test_houses: usize,
+    /// R2R paths per house in train, val_unseen and test.
+    pub paths_per_house: usize,
+    /// R2R paths per training house for val_seen.
+    pub val_seen_paths_per_house: usize,
+    /// REVERIE goals per house (val_seen: a third of it).
+    pub reverie_per_house: usize,
+    /// House generator.
+    pub house: HouseConfig,
+    /// Graph builder.
+    pub graph: GraphConfig,
+    /// Path sampler and instruction writer.
+    pub episodes: EpisodeConfig,
+    /// Visibility renderer.
+    pub bboxes: BBoxConfig,
+}
+
+impl Default for WorldConfig {
+    fn default() -> Self {
+        Self {
+            seed: 0,
+            train_houses: 12,
+            val_unseen_houses: 4,
+            test_houses: 4,
+            paths_per_house: 12,
+            val_seen_paths_per_house: 3,
+            reverie_per_house: 6,
+            house: HouseConfig::default(),
+            graph: GraphConfig::default(),
+            episodes: EpisodeConfig::default(),
+            bboxes: BBoxConfig::default(),
+        }
+    }
+}
+
+/// One house of the world with what was derived from it.
+#[derive(Debug, Clone)]
+pub struct WorldHouse {
+    /// Split of the house (train houses also hold val_seen paths).
+    pub split: Split,
+    /// The scene.
+    pub house: House,
+    /// Its navigation graph.
+    pub graph: NavGraph,
+    /// Its connectivity records.
+    pub records: Vec<ViewpointRecord>,
+}
+
+/// A generated dataset.
+#[derive(Debug, Clone)]
+pub struct World {
+    /// The configuration it came from.
+    pub config: WorldConfig,
+    /// Houses, train first.
+    pub houses: Vec<WorldHouse>,
+    /// R2R episodes per split (test with goals; [`World::write`] strips them).
+    pub r2r: BTreeMap<Split, Vec<R2rEpisode>>,
+    /// Instruction style per R2R instruction id (`"{path_id}_{k}"`).
+    pub styles: BTreeMap<String, Style>,
+    /// REVERIE episodes per split.
+    pub reverie: BTreeMap<Split, Vec<ReverieEpisode>>,
+    /// Merged visibility, `"{scan}_{viewpoint}" -> objId -> object`.
+    pub bboxes: BBoxesFile,
+}
+
+/// SplitMix64: independent seeds for each house from one master seed.
+fn mix(seed: u64, a: u64, b: u64) -> u64 {
+    let mut z = seed ^ a.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ b.wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+fn scan_id(rng: &mut ChaCha8Rng) -> String {
+    const CHARS: &[u8] = b"0123456789ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz";
+    (0..11).map(|_| char::from(CHARS[rng.random_range(0..CHARS.len())])).collect()
+}
+
+/// Paths of house `k` get ids `1000·(k+1) + j`.
+const IDS_PER_HOUSE: u64 = 1000;
+
+struct Generated {
+    house: WorldHouse,
+    bboxes: BBoxesFile,
+    r2r: Vec<(Split, R2rEpisode, Vec<Style>)>,
+    reverie: Vec<(Split, ReverieEpisode)>,
+}
+
+fn generate_house(config: &WorldConfig, index: usize, split: Split) -> Result<Generated> {
+    let mut last_error = None;
+    for attempt in 0..10u64 {
+        let seed = mix(config.seed, index as u64, attempt);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let scan = scan_id(&mut rng);
+        let house = match House::generate(&scan, seed, &config.house) {
+            Ok(h) => h,
+            Err(e @ EnvError::Generation { .. }) => {
+                last_error = Some(e);
+                continue;
+            }
+            Err(e) => return Err(e),
+        };
+        let graph = match NavGraph::build(&house, mix(seed, 1, 0), &config.graph) {
+            Ok(g) if g.viewpoints.len() >= 8 => g,
+            Ok(g) => {
+                last_error = Some(EnvError::Generation {
+                    scan: scan.clone(),
+                    message: format!("only {} connected viewpoints", g.viewpoints.len()),
+                });
+                continue;
+            }
+            Err(e @ EnvError::Generation { .. }) => {
+                last_error = Some(e);
+                continue;
+            }
+            Err(e) => return Err(e),
+        };
+        let records = graph.records(&house);
+        let scan_graph = sali_eval::ScanGraph::from_records(&scan, &records, Path::new("<memory>"))?;
+        let scene = Scene::new(&house);
+        let mut bboxes = BBoxesFile::new();
+        for vp in &graph.viewpoints {
+            let objects = viewpoint_bboxes(&scene, &house, vp.position, &config.bboxes)?;
+            bboxes.insert(format!("{scan}_{}", vp.id), objects);
+        }
+        let sampler = PathSampler::new(&graph, scan_graph);
+        let mut ids = (1..IDS_PER_HOUSE).map(|j| IDS_PER_HOUSE * (index as u64 + 1) + j);
+        let mut used = BTreeSet::new();
+        let mut r2r = Vec::new();
+        let mut reverie = Vec::new();
+        let mut add = |split: Split, counts: EpisodeCounts, salt: u64, used: &mut BTreeSet<(usize, usize)>| {
+            let eps = house_episodes(
+                &house,
+                &graph,
+                &sampler,
+                &bboxes,
+                counts,
+                &config.episodes,
+                mix(seed, 2, salt),
+                &mut ids,
+                used,
+            );
+            r2r.extend(eps.r2r.into_iter().map(|(e, s)| (split, e, s)));
+            reverie.extend(eps.reverie.into_iter().map(|e| (split, e)));
+        };
+        let main = EpisodeCounts { r2r: config.paths_per_house, reverie: config.reverie_per_house };
+        add(split, main, 0, &mut used);
+        if split == Split::Train {
+            let seen =
+                EpisodeCounts { r2r: config.val_seen_paths_per_house, reverie: config.reverie_per_house.div_ceil(3) };
+            add(Split::ValSeen, seen, 1, &mut used);
+        }
+        return Ok(Generated { house: WorldHouse { split, house, graph, records }, bboxes, r2r, reverie });
+    }
+    Err(last_error
+        .unwrap_or_else(|| EnvError::Generation { scan: format!("house {index}"), message: "no attempt made".into() }))
+}
+
+impl World {
+    /// Generate a world; houses are built in parallel, the result does not depend on the thread count.
+    pub fn generate(config: &WorldConfig) -> Result<World> {
+        let mut plan = Vec::new();
+        for (split, n) in [
+            (Split::Train, config.train_houses),
+            (Split::ValUnseen, config.val_unseen_houses),
+            (Split::Test, config.test_houses),
+        ] {
+            for _ in 0..n {
+                plan.push(split);
+            }
+        }
+        let generated: Vec<Generated> =
+            plan.par_iter().enumerate().map(|(i, &split)| generate_house(config, i, split)).collect::<Result<_>>()?;
+        let mut world = World {
+            config: *config,
+            houses: Vec::new(),
+            r2r: Split::ALL.iter().map(|&s| (s, Vec::new())).collect(),
+            styles: BTreeMap::new(),
+            reverie: Split::ALL.iter().map(|&s| (s, Vec::new())).collect(),
+            bboxes: BBoxesFile::new(),
+        };
+        let mut scans = BTreeSet::new();
+        for g in generated {
+            if !scans.insert(g.house.house.scan.clone()) {
+                return Err(EnvError::Generation {
+                    scan: g.house.house.scan.clone(),
+                    message: "scan id generated twice".into(),
+                });
+            }
+            world.bboxes.extend(g.bboxes);
+            for (split, ep, styles) in g.r2r {
+                for (k, s) in styles.into_iter().enumerate() {
+                    world.styles.insert(format!("{}_{k}", ep.path_id), s);
+                }
+                world.r2r.entry(split).or_default().push(ep);
+            }
+            for (split, ep) in g.reverie {
+                world.reverie.entry(split).or_default().push(ep);
+            }
+            world.houses.push(g.house);
+        }
+        Ok(world)
+    }
+
+    /// The house of a scan.
+    pub fn house(&self, scan: &str) -> Option<&WorldHouse> {
+        self.houses.iter().find(|h| h.house.scan == scan)
+    }
+
+    /// R2R test episodes as released: the start viewpoint only, no distance.
+    fn released_r2r(&self, split: Split) -> Vec<R2rEpisode> {
+        let eps = self.r2r.get(&split).cloned().unwrap_or_default();
+        if split != Split::Test {
+            return eps;
+        }
+        eps.into_iter()
+            .map(|e| R2rEpisode { distance: None, path: e.path.into_iter().take(1).collect(), ..e })
+            .collect()
+    }
+
+    /// REVERIE test episodes as released: no goal, no path id, no object.
+    fn released_reverie(&self, split: Split) -> Vec<ReverieEpisode> {
+        let eps = self.reverie.get(&split).cloned().unwrap_or_default();
+        if split != Split::Test {
+            return eps;
+        }
+        eps.into_iter()
+            .map(|e| ReverieEpisode {
+                distance: None,
+                ix: None,
+                instructions_l: None,
+                obj_id: None,
+                id: e.path_id.map_or(e.id.clone(), |p| p.to_string()),
+                path_id: None,
+                path: e.path.into_iter().take(1).collect(),
+                ..e
+            })
+            .collect()
+    }
+
+    /// Write the official layout under `dir`: `connectivity/<scan>_connectivity.json` + `scans.txt`,
+    /// `r2r/R2R_<split>.json`, `reverie/REVERIE_<split>.json` + `reverie/BBoxes.json`, `houses/<scan>.json`.
+    pub fn write(&self, dir: &Path) -> Result<()> {
+        let json = |v: &dyn erased::Json| v.bytes();
+        let mut scans: Vec<&str> = Vec::new();
+        for h in &self.houses {
+            let scan = &h.house.scan;
+            scans.push(scan);
+            write_file(&dir.join("connectivity").join(format!("{scan}_connectivity.json")), &json(&h.records))?;
+            h.house.save(&dir.join("houses").join(format!("{scan}.json")))?;
+        }
+        scans.sort_unstable();
+        let mut list = scans.join("\n");
+        list.push('\n');
+        write_file(&dir.join("connectivity").join("scans.txt"), list.as_bytes())?;
+        for split in Split::ALL {
+            write_file(&dir.join("r2r").join(format!("R2R_{}.json", split.name())), &json(&self.released_r2r(split)))?;
+            write_file(
+                &dir.join("reverie").join(format!("REVERIE_{}.json", split.name())),
+                &json(&self.released_reverie(split)),
+            )?;
+        }
+        write_file(&dir.join("reverie").join("BBoxes.json"), &json(&self.bboxes))?;
+        Ok(())
+    }
+}
+
+/// Compact JSON bytes with a trailing newline, for any serialisable value.
+mod erased {
+    pub trait Json {
+        fn bytes(&self) -> Vec<u8>;
+    }
+    impl<T: serde::Serialize> Json for T {
+        fn bytes(&self) -> Vec<u8> {
+            let mut b = serde_json::to_vec(self).unwrap_or_default();
+            b.push(b'\n');
+            b
+        }
+    }
+}

@@ -1,0 +1,270 @@
+//! The written world against `sali-eval` and the real files' schemas; episodes against their houses.
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use sali_env::episodes::Style;
+use sali_env::house::{House, object_names};
+use sali_env::priors::RoomType;
+use sali_env::world::{Split, World};
+use sali_eval::subsets::{Subset, classify};
+use sali_eval::{
+    Annotations, Connectivity, EvalConfig, Evaluator, ObjectVisibility, Protocol, Submission, SubmissionItem,
+};
+use serde_json::Value;
+
+fn written() -> &'static tempfile::TempDir {
+    static DIR: std::sync::OnceLock<tempfile::TempDir> = std::sync::OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        common::small_world().write(dir.path()).unwrap();
+        dir
+    })
+}
+
+fn files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
+    let mut out = BTreeMap::new();
+    let mut stack = vec![dir.to_owned()];
+    while let Some(d) = stack.pop() {
+        for entry in std::fs::read_dir(&d).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                stack.push(path);
+            } else {
+                out.insert(path.strip_prefix(dir).unwrap().display().to_string(), std::fs::read(&path).unwrap());
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn same_seed_writes_the_same_bytes() {
+    let other = tempfile::tempdir().unwrap();
+    World::generate(&common::small_config(7)).unwrap().write(other.path()).unwrap();
+    let (a, b) = (files(written().path()), files(other.path()));
+    assert!(a.len() >= 5 * 2 + 10, "{} files", a.len());
+    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+    for (name, bytes) in &a {
+        assert!(bytes == &b[name], "{name} differs between two runs with the same seed");
+    }
+    let third = tempfile::tempdir().unwrap();
+    World::generate(&common::small_config(8)).unwrap().write(third.path()).unwrap();
+    assert_ne!(files(third.path()).get("connectivity/scans.txt"), a.get("connectivity/scans.txt"));
+}
+
+fn follow_annotations(annotations: &Annotations, with_objects: bool) -> Submission {
+    let items: Vec<SubmissionItem> = annotations
+        .official_ids()
+        .iter()
+        .filter_map(|id| annotations.get(id))
+        .map(|gt| SubmissionItem {
+            instr_id: gt.instr_id.clone(),
+            trajectory: gt.path.iter().map(|vp| (vp.clone(), 0.0, 0.0)).collect(),
+            pred_obj_id: if with_objects { gt.obj_id.as_ref().and_then(|o| o.parse().ok()) } else { None },
+        })
+        .collect();
+    Submission { predictions: items.iter().map(Into::into).collect() }
+}
+
+#[test]
+fn sali_eval_scores_the_annotated_paths_perfectly() {
+    let dir = written().path();
+    for split in ["train", "val_seen", "val_unseen"] {
+        let r2r = Annotations::load_r2r(&[&dir.join(format!("r2r/R2R_{split}.json"))]).unwrap();
+        assert!(!r2r.official_ids().is_empty(), "{split} is empty");
+        let connectivity = Connectivity::load(&dir.join("connectivity"), &r2r.scans()).unwrap();
+        let submission = follow_annotations(&r2r, false);
+        for protocol in [Protocol::Official, Protocol::Duet] {
+            let config = EvalConfig { protocol, allow_jumps: false };
+            let report = Evaluator::new(&connectivity, &r2r, None).evaluate(&submission, &config).unwrap();
+            assert_eq!((report.summary.sr, report.summary.spl), (1.0, 1.0), "R2R {split} {protocol:?}");
+            assert!(report.summary.tl > 4.0, "R2R {split}: TL {}", report.summary.tl);
+        }
+
+        let reverie = Annotations::load_reverie(&[&dir.join(format!("reverie/REVERIE_{split}.json"))]).unwrap();
+        assert!(!reverie.official_ids().is_empty(), "REVERIE {split} is empty");
+        let visibility = ObjectVisibility::load(&dir.join("reverie/BBoxes.json")).unwrap();
+        let connectivity = Connectivity::load(&dir.join("connectivity"), &reverie.scans()).unwrap();
+        let submission = follow_annotations(&reverie, true);
+        for protocol in [Protocol::Official, Protocol::Duet] {
+            let config = EvalConfig { protocol, allow_jumps: false };
+            let report =
+                Evaluator::new(&connectivity, &reverie, Some(&visibility)).evaluate(&submission, &config).unwrap();
+            assert_eq!((report.summary.sr, report.summary.spl), (1.0, 1.0), "REVERIE {split} {protocol:?}");
+            assert_eq!(report.summary.rgs, Some(1.0), "REVERIE {split} {protocol:?}");
+        }
+    }
+}
+
+/// The JSON type of every key, recursively through the first element of arrays.
+fn shape(v: &Value) -> Value {
+    match v {
+        Value::Object(m) => Value::Object(m.iter().map(|(k, v)| (k.clone(), shape(v))).collect()),
+        Value::Array(a) => Value::Array(a.first().map(shape).into_iter().collect()),
+        Value::Number(n) if n.is_f64() => Value::String("number".into()),
+        Value::Number(_) => Value::String("number".into()),
+        Value::String(_) => Value::String("string".into()),
+        Value::Bool(_) => Value::String("bool".into()),
+        Value::Null => Value::Null,
+    }
+}
+
+fn first_shape(path: &Path) -> Value {
+    let v: Value = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
+    match &v {
+        Value::Array(a) => shape(&a[0]),
+        Value::Object(m) => {
+            // BBoxes.json: the shape of one non-empty viewpoint entry's first object.
+            let entry = m.values().find_map(|e| e.as_object().and_then(|o| o.values().next())).unwrap();
+            shape(entry)
+        }
+        other => shape(other),
+    }
+}
+
+#[test]
+fn files_have_the_real_files_keys_and_types() {
+    let dir = written().path();
+    let pairs = [
+        ("r2r/R2R_val_unseen.json", "data/r2r/R2R_val_unseen.json"),
+        ("r2r/R2R_train.json", "data/r2r/R2R_train.json"),
+        ("r2r/R2R_test.json", "data/r2r/R2R_test.json"),
+        ("reverie/REVERIE_val_unseen.json", "data/reverie/REVERIE_val_unseen.json"),
+        ("reverie/REVERIE_test.json", "data/reverie/REVERIE_test.json"),
+        ("reverie/BBoxes.json", "data/reverie/BBoxes.json"),
+    ];
+    for (ours, real) in pairs {
+        let Some(real_path) = common::shared_file(real) else { return };
+        let mut expected = first_shape(&real_path);
+        // Released REVERIE v1 items carry an `ix` index; DUET never reads it and we do not write it.
+        if let Value::Object(m) = &mut expected {
+            m.remove("ix");
+        }
+        assert_eq!(first_shape(&dir.join(ours)), expected, "{ours} vs {real}");
+    }
+    let scan = &common::small_world().houses[0].house.scan;
+    let Some(real) = common::shared_file("data/matterport/connectivity/17DRP5sb8fy_connectivity.json") else { return };
+    assert_eq!(first_shape(&dir.join(format!("connectivity/{scan}_connectivity.json"))), first_shape(&real));
+    let scans = std::fs::read_to_string(dir.join("connectivity/scans.txt")).unwrap();
+    assert_eq!(scans.lines().count(), common::small_world().houses.len());
+}
+
+/// Room and object words of an instruction, longest match first.
+fn mentions(text: &str) -> (Vec<&'static str>, Vec<&'static str>) {
+    let lower = text.to_lowercase();
+    let mut rest = format!(" {} ", lower.replace(|c: char| !c.is_alphanumeric(), " "));
+    let mut rooms = Vec::new();
+    let mut objects = Vec::new();
+    let mut names: Vec<(&'static str, bool)> = RoomType::ALL.iter().map(|r| (r.name(), true)).collect();
+    names.extend(object_names().into_iter().map(|n| (n, false)));
+    names.sort_by_key(|(n, _)| std::cmp::Reverse(n.len()));
+    for (name, is_room) in names {
+        let needle = format!(" {name} ");
+        while let Some(i) = rest.find(&needle) {
+            rest.replace_range(i..i + needle.len(), " ");
+            if is_room { rooms.push(name) } else { objects.push(name) }
+        }
+    }
+    (rooms, objects)
+}
+
+fn path_neighbourhood(house: &House, positions: &[[f64; 3]]) -> (Vec<&'static str>, Vec<String>) {
+    let mut rooms = Vec::new();
+    for p in positions {
+        for room in &house.rooms {
+            if room.rect.grow(0.01).contains([p[0], p[1]]) {
+                rooms.push(room.room_type.name());
+            }
+        }
+    }
+    let objects = house
+        .objects
+        .iter()
+        .filter(|o| positions.iter().any(|p| o.footprint().distance_to([p[0], p[1]]) <= 3.0))
+        .map(|o| o.name.clone())
+        .collect();
+    (rooms, objects)
+}
+
+#[test]
+fn instructions_name_only_what_is_on_or_beside_the_path() {
+    let world = common::small_world();
+    let mut checked = 0;
+    for split in [Split::Train, Split::ValSeen, Split::ValUnseen] {
+        for ep in &world.r2r[&split] {
+            let h = world.house(&ep.scan).unwrap();
+            let positions: Vec<[f64; 3]> =
+                ep.path.iter().map(|id| h.graph.viewpoints[h.graph.index_of(id).unwrap()].position).collect();
+            let (near_rooms, near_objects) = path_neighbourhood(&h.house, &positions);
+            assert_eq!(ep.instructions.len(), 3);
+            for text in &ep.instructions {
+                let (rooms, objects) = mentions(text);
+                for r in rooms {
+                    assert!(near_rooms.contains(&r), "{:?} names the {r} off the path: {text}", ep.path_id);
+                }
+                for o in objects {
+                    assert!(near_objects.iter().any(|n| n == o), "{} names a {o} off the path: {text}", ep.path_id);
+                }
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked > 50, "{checked} instructions checked");
+}
+
+#[test]
+fn all_three_subsets_occur_and_styles_match_them() {
+    let world = common::small_world();
+    let mut counts: std::collections::HashMap<Subset, usize> = std::collections::HashMap::new();
+    let mut words = 0usize;
+    let mut n = 0usize;
+    for ep in world.r2r.values().flatten() {
+        for (k, text) in ep.instructions.iter().enumerate() {
+            let subsets = classify(text);
+            for s in &subsets {
+                *counts.entry(*s).or_default() += 1;
+            }
+            match world.styles[&format!("{}_{k}", ep.path_id)] {
+                Style::Objects => assert!(subsets.contains(&Subset::S2), "objects style not S2: {text}"),
+                Style::Rooms => {
+                    assert_eq!(sali_eval::subsets::count_terms(text).objects, 0, "rooms style names an object: {text}")
+                }
+                _ => {}
+            }
+            words += text.split_whitespace().count();
+            n += 1;
+        }
+    }
+    for s in Subset::ALL {
+        assert!(counts.get(&s).copied().unwrap_or(0) > 0, "no instruction in {s}: {counts:?}");
+    }
+    let mean = words as f64 / n as f64;
+    assert!((18.0..40.0).contains(&mean), "mean instruction length {mean}");
+}
+
+#[test]
+fn splits_use_the_right_houses() {
+    let world = common::small_world();
+    let split_of = |scan: &str| world.house(scan).unwrap().split;
+    for ep in &world.r2r[&Split::ValSeen] {
+        assert_eq!(split_of(&ep.scan), Split::Train);
+        let train_pairs: Vec<(&String, &String)> = world.r2r[&Split::Train]
+            .iter()
+            .filter(|t| t.scan == ep.scan)
+            .map(|t| (&t.path[0], t.path.last().unwrap()))
+            .collect();
+        assert!(!train_pairs.contains(&(&ep.path[0], ep.path.last().unwrap())), "val_seen repeats a train path");
+    }
+    for ep in &world.r2r[&Split::ValUnseen] {
+        assert_eq!(split_of(&ep.scan), Split::ValUnseen);
+    }
+    let test: Vec<Value> =
+        serde_json::from_slice(&std::fs::read(written().path().join("r2r/R2R_test.json")).unwrap()).unwrap();
+    assert!(test.iter().all(|e| e["path"].as_array().unwrap().len() == 1 && e.get("distance").is_none()));
+    for ep in world.r2r.values().flatten() {
+        assert!((5..=7).contains(&ep.path.len()), "path of {} viewpoints", ep.path.len());
+    }
+}
