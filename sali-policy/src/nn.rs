@@ -36,7 +36,7 @@ impl Linear {
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let dims = x.dims();
         let in_dim = dims.last().copied().unwrap_or(0);
-        let rows = if in_dim == 0 { 0 } else { x.elem_count() / in_dim };
+        let rows = x.elem_count().checked_div(in_dim).unwrap_or(0);
         let mut out_dims = dims.to_vec();
         if let Some(last) = out_dims.last_mut() {
             *last = self.weight.dim(0)?;
