@@ -118,15 +118,18 @@ def main():
   for h in (256, 512):
     frames = [render(h, p) for p in SOURCES]
     depth, sem, _ = reproject(frames, h)
-    times = []
+    times, cpu = [], []
     for _ in range(args.repeats):
-      t0 = time.perf_counter()
+      t0, c0 = time.perf_counter(), time.process_time()
       reproject(frames, h)
       times.append(time.perf_counter() - t0)
+      cpu.append(time.process_time() - c0)
     times.sort()
+    cpu.sort()
     src_pixels = len(SOURCES) * h * 2 * h
     print(f"{h}x{2 * h} K=2: min {times[0] * 1e3:.1f} ms, median {times[len(times) // 2] * 1e3:.1f} ms, "
-          f"{times[0] * 1e9 / src_pixels:.1f} ns/source pixel; valid target pixels {int((sem > 0).sum())}")
+          f"{times[0] * 1e9 / src_pixels:.1f} ns/source pixel (CPU time min {cpu[0] * 1e3:.1f} ms); "
+          f"valid target pixels {int((sem > 0).sum())}")
 
 
 if __name__ == "__main__":

@@ -12,6 +12,10 @@
 //! pixels are masked rather than collected in Pathdreamer's pixel-(0,0) bucket; imagined frames only fill pixels
 //! no real point reached. The crate does no IO except the PNG helpers in [`io`].
 //!
+//! For speed, keep a [`Splatter`] (scratch buffers and pixel tables) and a [`Guidance`] across calls
+//! ([`History::render_into`]); [`History::push_frame`] reuses the buffers of the frame it evicts. Fresh pages cost
+//! about as much as the projection itself.
+//!
 //! ```
 //! use nalgebra::Point3;
 //! use sali_projector::{BoxRoom, FrameKind, History, PanoPose, PanoSize, Splatter, Threads};
