@@ -358,6 +358,16 @@ mod tests {
     }
 
     #[test]
+    fn the_papers_examples() {
+        assert_eq!(classify("Walk through hallway and towards restroom."), [Subset::S1]);
+        assert_eq!(classify("Turn left at the oven and past the fridge."), [Subset::S2]);
+        assert_eq!(
+            classify("Past the door next to the TV in the living room, then walk into the kitchen."),
+            [Subset::S3]
+        );
+    }
+
+    #[test]
     fn lexicons_have_no_overlap_or_duplicates() {
         let mut all: Vec<&str> = ROOM_TERMS.iter().chain(OBJECT_TERMS).copied().collect();
         let n = all.len();
