@@ -273,6 +273,42 @@ struct Hit {
 
 const NO_HIT: Hit = Hit { pixel: u32::MAX, class: 0, range_m: 0.0 };
 
+/// World → target pano: the per-point work of a splat, as a struct with an `#[inline(always)]` method so it is
+/// inlined into both the single-threaded and the rayon loops.
+struct ToTarget<'a> {
+    cos_psi: f64,
+    sin_psi: f64,
+    t: Point3<f64>,
+    w: usize,
+    max_range: f64,
+    locator: &'a PixelLocator,
+    blocked: Option<&'a [AtomicU64]>,
+}
+
+impl ToTarget<'_> {
+    #[inline(always)]
+    fn hit(&self, p: &Point3<f64>, class: u8) -> Hit {
+        if class == 0 {
+            return NO_HIT;
+        }
+        // pano_from_world: q = R_z(ψ)·(p − t).
+        let (dx, dy) = (p.x - self.t.x, p.y - self.t.y);
+        let q =
+            Point3::new(self.cos_psi * dx - self.sin_psi * dy, self.sin_psi * dx + self.cos_psi * dy, p.z - self.t.z);
+        match self.locator.locate(&q) {
+            Some(px) if px.range_m < self.max_range => {
+                let pixel = px.v * self.w + px.u;
+                if self.blocked.is_some_and(|b| b[pixel].load(Ordering::Relaxed) != 0) {
+                    NO_HIT
+                } else {
+                    Hit { pixel: pixel as u32, class, range_m: px.range_m }
+                }
+            }
+            _ => NO_HIT,
+        }
+    }
+}
+
 /// One tier's z-buffer: min range (f64 bits) and winner key per target pixel. Atomics so the rayon path can
 /// use fetch_min / fetch_max; the single-threaded path uses plain access through `get_mut`.
 #[derive(Debug, Default)]
@@ -315,28 +351,15 @@ impl ZBuffer {
             total += c.len();
         }
         let (cos_psi, sin_psi) = target.heading_cos_sin();
-        let t = target.position;
-        let w = locator.size().width();
-        // A point at or beyond 10.1 m fails `range < zmin + 0.1` for every zmin ≤ 10 m, and cannot lower zmin.
-        let max_range = DEPTH_SCALE_M + Z_TOLERANCE_M;
-        let locate = |p: &Point3<f64>, class: u8| -> Hit {
-            if class == 0 {
-                return NO_HIT;
-            }
-            // pano_from_world: q = R_z(ψ)·(p − t).
-            let (dx, dy) = (p.x - t.x, p.y - t.y);
-            let q = Point3::new(cos_psi * dx - sin_psi * dy, sin_psi * dx + cos_psi * dy, p.z - t.z);
-            match locator.locate(&q) {
-                Some(px) if px.range_m < max_range => {
-                    let pixel = px.v * w + px.u;
-                    if blocked.is_some_and(|b| b[pixel].load(Ordering::Relaxed) != 0) {
-                        NO_HIT
-                    } else {
-                        Hit { pixel: pixel as u32, class, range_m: px.range_m }
-                    }
-                }
-                _ => NO_HIT,
-            }
+        let to_target = ToTarget {
+            cos_psi,
+            sin_psi,
+            t: target.position,
+            w: locator.size().width(),
+            // A point at or beyond 10.1 m fails `range < zmin + 0.1` for every zmin ≤ 10 m, and cannot lower zmin.
+            max_range: DEPTH_SCALE_M + Z_TOLERANCE_M,
+            locator,
+            blocked,
         };
         hits.clear();
         hits.resize(total, NO_HIT);
@@ -352,8 +375,9 @@ impl ZBuffer {
                 // Locate and take the min range in one pass (one read of the points, one write of the hits).
                 for (cloud, &offset) in clouds.iter().zip(&self.offsets) {
                     let out = &mut hits[offset..offset + cloud.len()];
-                    for ((h, p), &c) in out.iter_mut().zip(cloud.points_in_world()).zip(cloud.semantic()) {
-                        *h = locate(p, c);
+                    for ((slot, p), &c) in out.iter_mut().zip(cloud.points_in_world()).zip(cloud.semantic()) {
+                        let h = to_target.hit(p, c);
+                        *slot = h;
                         if h.pixel != u32::MAX {
                             let z = self.zmin_bits[h.pixel as usize].get_mut();
                             *z = (*z).min(h.range_m.to_bits());
@@ -381,7 +405,7 @@ impl ZBuffer {
                         let ps = &points[start..start + chunk.len()];
                         let cs = &classes[start..start + chunk.len()];
                         for ((h, p), &c) in chunk.iter_mut().zip(ps).zip(cs) {
-                            *h = locate(p, c);
+                            *h = to_target.hit(p, c);
                         }
                     });
                 }
