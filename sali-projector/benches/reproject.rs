@@ -1,10 +1,11 @@
 //! unproject + splat of K = 2 history frames into one target, at 256×512 and 512×1024, single-threaded and
-//! rayon; plus the pieces and a memory-copy run that gives the bandwidth floor. The numpy peer on the same
-//! scene is `benches/numpy_peer.py`.
+//! rayon; plus the pieces, a memory-copy run that gives the bandwidth floor, and the single-threaded run again
+//! in thread CPU time. The numpy peer on the same scene is `benches/numpy_peer.py`.
 
 use std::hint::black_box;
 use std::time::Duration;
 
+use criterion::measurement::{Measurement, ValueFormatter, WallTime};
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use nalgebra::Point3;
 use sali_projector::{
@@ -119,5 +120,66 @@ fn benches(c: &mut Criterion) {
     bw.finish();
 }
 
+/// On-CPU time of the benchmark thread (`/proc/thread-self/schedstat`, ns): on a shared box, wall time also
+/// counts the time other tenants held the core. Compare with numpy's `time.process_time()`.
+struct ThreadCpu {
+    wall: WallTime,
+}
+
+fn thread_cpu_ns() -> u64 {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()
+        .and_then(|s| s.split_whitespace().next()?.parse().ok())
+        .unwrap_or(0)
+}
+
+impl Measurement for ThreadCpu {
+    type Intermediate = u64;
+    type Value = u64;
+    fn start(&self) -> u64 {
+        thread_cpu_ns()
+    }
+    fn end(&self, start: u64) -> u64 {
+        thread_cpu_ns().saturating_sub(start)
+    }
+    fn add(&self, a: &u64, b: &u64) -> u64 {
+        a + b
+    }
+    fn zero(&self) -> u64 {
+        0
+    }
+    fn to_f64(&self, value: &u64) -> f64 {
+        *value as f64
+    }
+    fn formatter(&self) -> &dyn ValueFormatter {
+        self.wall.formatter()
+    }
+}
+
+fn cpu_benches(c: &mut Criterion<ThreadCpu>) {
+    if thread_cpu_ns() == 0 {
+        eprintln!("skipping thread-CPU benchmarks: /proc/thread-self/schedstat is not readable here");
+        return;
+    }
+    let mut group = c.benchmark_group("reproject_k2_thread_cpu");
+    group.sample_size(20).measurement_time(Duration::from_secs(6)).warm_up_time(Duration::from_secs(2));
+    for height in [256usize, 512] {
+        let size = PanoSize::new(height).expect("size");
+        let frames = frames(size);
+        let mut ws = Workspace::new(size);
+        group.throughput(Throughput::Elements((frames.len() * size.pixels()) as u64));
+        let label = format!("{height}x{}", 2 * height);
+        group.bench_with_input(BenchmarkId::new("unproject+splat/single", &label), &frames, |b, f| {
+            b.iter(|| ws.reproject(black_box(f), Threads::Single))
+        });
+    }
+    group.finish();
+}
+
 criterion_group!(reproject_benches, benches);
-criterion_main!(reproject_benches);
+criterion_group! {
+    name = thread_cpu_benches;
+    config = Criterion::default().with_measurement(ThreadCpu { wall: WallTime });
+    targets = cpu_benches
+}
+criterion_main!(reproject_benches, thread_cpu_benches);
