@@ -274,6 +274,7 @@ impl<'a> InstructionWriter<'a> {
         }];
         let mut current = first_room;
         let mut mentioned: Vec<&str> = Vec::new();
+        #[allow(clippy::needless_range_loop)] // i indexes stops and their headings together.
         for i in 1..n {
             if i < n - 1 {
                 let turn = classify_turn(wrap_angle(heading(i) - heading(i - 1)));

@@ -145,6 +145,17 @@ struct Prim {
     texture: Texture,
 }
 
+/// A solid met by a panorama column's horizontal ray: horizontal distances of entry and exit, its height range,
+/// and the 2-D normal of the entry face (zero when the camera stands inside the footprint).
+#[derive(Debug, Clone, Copy)]
+struct Span {
+    enter: f32,
+    exit: f32,
+    prim: u32,
+    normal: [f32; 2],
+    z: [f32; 2],
+}
+
 /// What one ray returns.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sample {
@@ -189,18 +200,21 @@ fn hash2(i: i32, j: i32, seed: u32) -> f32 {
 }
 
 /// 2-D value noise in [0, 1).
+/// `floor` without a libm call (baseline x86-64 has no rounding instruction).
+fn fast_floor(x: f32) -> f32 {
+    let t = x as i32 as f32;
+    if t > x { t - 1.0 } else { t }
+}
+
+/// Cell noise in [0, 1): one hash per unit cell, blended with the next cell along x so it is not blocky in that
+/// direction (two hashes; full bilinear value noise cost a third of the frame time).
 fn noise(x: f32, y: f32, seed: u32) -> f32 {
-    let (xf, yf) = (x.floor(), y.floor());
+    let (xf, yf) = (fast_floor(x), fast_floor(y));
     let (i, j) = (xf as i32, yf as i32);
-    let (fx, fy) = (x - xf, y - yf);
-    let (sx, sy) = (fx * fx * (3.0 - 2.0 * fx), fy * fy * (3.0 - 2.0 * fy));
+    let fx = x - xf;
     let a = hash2(i, j, seed);
     let b = hash2(i + 1, j, seed);
-    let c = hash2(i, j + 1, seed);
-    let d = hash2(i + 1, j + 1, seed);
-    let top = a + (b - a) * sx;
-    let bottom = c + (d - c) * sx;
-    top + (bottom - top) * sy
+    a + (b - a) * fx
 }
 
 fn to_f32_3(v: [f64; 3]) -> [f32; 3] {
@@ -303,8 +317,8 @@ impl Scene {
     }
 
     fn room_at(&self, x: f32, y: f32) -> Option<u8> {
-        let i = ((x - self.origin[0]) / CELL).floor();
-        let j = ((y - self.origin[1]) / CELL).floor();
+        let i = fast_floor((x - self.origin[0]) / CELL);
+        let j = fast_floor((y - self.origin[1]) / CELL);
         if i < 0.0 || j < 0.0 || i as usize >= self.nx || j as usize >= self.ny {
             return None;
         }
@@ -433,6 +447,19 @@ impl Scene {
             }
         }
 
+        self.finish(origin, dir, best_t, best, t_plane)
+    }
+
+    /// Material and shading of the nearest hit (`best`: primitive and normal; else the floor or ceiling plane at
+    /// `t_plane`).
+    fn finish(
+        &self,
+        origin: [f32; 3],
+        dir: [f32; 3],
+        best_t: f32,
+        best: Option<(usize, [f32; 3])>,
+        t_plane: f32,
+    ) -> Sample {
         let point = [origin[0] + best_t * dir[0], origin[1] + best_t * dir[1], origin[2] + best_t * dir[2]];
         let (category, instance, albedo, texture, normal) = match best {
             Some((p, n)) => {
@@ -486,16 +513,16 @@ impl Scene {
             }
             Texture::Ceiling => 0.96 + 0.05 * noise(u * 4.0, v * 4.0, 2),
             Texture::Planks => {
-                let plank = (v / 0.18).floor();
+                let plank = fast_floor(v / 0.18);
                 let seam = (v / 0.18).fract() < 0.05;
-                let shade = 0.8 + 0.3 * hash2(plank as i32, (u / 1.3 + plank * 0.37).floor() as i32, 4);
+                let shade = 0.8 + 0.3 * hash2(plank as i32, fast_floor(u / 1.3 + plank * 0.37) as i32, 4);
                 let grain = 0.92 + 0.12 * noise(u * 1.5, v * 40.0, 5);
                 if seam { 0.55 } else { shade * grain }
             }
             Texture::Tiles => {
                 let (fu, fv) = ((u / 0.4).fract().abs(), (v / 0.4).fract().abs());
                 let grout = fu < 0.04 || fv < 0.04;
-                if grout { 0.6 } else { 0.92 + 0.1 * hash2((u / 0.4).floor() as i32, (v / 0.4).floor() as i32, 6) }
+                if grout { 0.6 } else { 0.92 + 0.1 * hash2(fast_floor(u / 0.4) as i32, fast_floor(v / 0.4) as i32, 6) }
             }
             Texture::Grain => 0.82 + 0.25 * noise(u * 3.0, v * 30.0 + u * 2.0, 7),
             Texture::Fabric => 0.86 + 0.2 * noise(u * 14.0, v * 14.0, 8),
@@ -507,11 +534,95 @@ impl Scene {
         const LIGHT: [f32; 3] = [0.372_104_2, -0.478_419_7, 0.795_399_4];
         let diffuse = (n[0] * LIGHT[0] + n[1] * LIGHT[1] + n[2] * LIGHT[2]).max(0.0);
         let facing = -(n[0] * dir[0] + n[1] * dir[1] + n[2] * dir[2]).max(-1.0);
-        let light = (0.38 + 0.35 * diffuse + 0.32 * facing.max(0.0)) * (-0.035 * t).exp();
+        let light = (0.38 + 0.35 * diffuse + 0.32 * facing.max(0.0)) / (1.0 + 0.035 * t);
         albedo.map(|a| (a * factor * light * 255.0).clamp(0.0, 255.0) as u8)
     }
 
+    /// The primitives met by the horizontal ray from `origin` along the unit vector `h` (x, y), as horizontal-distance
+    /// intervals sorted by entry. All pixels of a panorama column share this ray, so it is walked once per column.
+    fn column_spans(&self, origin: [f32; 3], h: [f32; 2], spans: &mut Vec<Span>, seen: &mut Vec<u32>) {
+        spans.clear();
+        seen.clear();
+        let inv = [1.0 / h[0], 1.0 / h[1]];
+        let gx = (origin[0] - self.origin[0]) / CELL;
+        let gy = (origin[1] - self.origin[1]) / CELL;
+        let (mut i, mut j) = (gx.floor() as i64, gy.floor() as i64);
+        let step_i: i64 = if h[0] > 0.0 { 1 } else { -1 };
+        let step_j: i64 = if h[1] > 0.0 { 1 } else { -1 };
+        let (delta_x, delta_y) = ((CELL * inv[0]).abs(), (CELL * inv[1]).abs());
+        let next_x = if h[0] > 0.0 { (i as f32 + 1.0 - gx) * CELL } else { (gx - i as f32) * CELL };
+        let next_y = if h[1] > 0.0 { (j as f32 + 1.0 - gy) * CELL } else { (gy - j as f32) * CELL };
+        let mut t_max_x = if h[0] == 0.0 { f32::INFINITY } else { next_x * inv[0].abs() };
+        let mut t_max_y = if h[1] == 0.0 { f32::INFINITY } else { next_y * inv[1].abs() };
+        while i >= 0 && j >= 0 && (i as usize) < self.nx && (j as usize) < self.ny {
+            let cell = j as usize * self.nx + i as usize;
+            let (a, b) = (self.cell_start[cell] as usize, self.cell_start[cell + 1] as usize);
+            seen.extend_from_slice(&self.cell_prims[a..b]);
+            if t_max_x.min(t_max_y) > MAX_RANGE {
+                break;
+            }
+            if t_max_x < t_max_y {
+                t_max_x += delta_x;
+                i += step_i;
+            } else {
+                t_max_y += delta_y;
+                j += step_j;
+            }
+        }
+        seen.sort_unstable();
+        seen.dedup();
+        for &p in seen.iter() {
+            let prim = &self.prims[p as usize];
+            let span = match prim.solid {
+                Solid::Box { min, max } => {
+                    let (mut t0, mut t1, mut axis) = (f32::NEG_INFINITY, f32::INFINITY, 2usize);
+                    for a in 0..2 {
+                        let (mut lo, mut hi) = ((min[a] - origin[a]) * inv[a], (max[a] - origin[a]) * inv[a]);
+                        if lo > hi {
+                            std::mem::swap(&mut lo, &mut hi);
+                        }
+                        if lo > t0 {
+                            t0 = lo;
+                            axis = a;
+                        }
+                        t1 = t1.min(hi);
+                    }
+                    if t0.partial_cmp(&t1).is_none_or(|o| o == std::cmp::Ordering::Greater) || t1 < 0.0 {
+                        continue;
+                    }
+                    let mut normal = [0.0; 2];
+                    if t0 >= 0.0 && axis < 2 {
+                        normal[axis] = if h[axis] > 0.0 { -1.0 } else { 1.0 };
+                    }
+                    Span { enter: t0.max(0.0), exit: t1, prim: p, normal, z: [min[2], max[2]] }
+                }
+                Solid::Cylinder { center, radius, z } => {
+                    let (ox, oy) = (origin[0] - center[0], origin[1] - center[1]);
+                    let b = ox * h[0] + oy * h[1];
+                    let c = ox * ox + oy * oy - radius * radius;
+                    let disc = b * b - c;
+                    if disc < 0.0 {
+                        continue;
+                    }
+                    let root = disc.sqrt();
+                    let (t0, t1) = (-b - root, -b + root);
+                    if t1 < 0.0 {
+                        continue;
+                    }
+                    let normal =
+                        if t0 >= 0.0 { [(ox + t0 * h[0]) / radius, (oy + t0 * h[1]) / radius] } else { [0.0; 2] };
+                    Span { enter: t0.max(0.0), exit: t1, prim: p, normal, z }
+                }
+            };
+            spans.push(span);
+        }
+        spans.sort_by(|a, b| a.enter.total_cmp(&b.enter));
+    }
+
     /// Render an equirectangular panorama (heading 0 = +y at the centre column) from `camera_in_world`.
+    ///
+    /// Column by column: the horizontal ray of a column is intersected once with the solids it passes
+    /// ([`Scene::column_spans`]), then each pixel finds its hit from the height its ray has at each span.
     pub fn render_panorama(&self, camera_in_world: [f64; 3], config: &PanoramaConfig) -> Result<Frame> {
         let h = config.height;
         if h == 0 || h > 8192 {
@@ -520,21 +631,91 @@ impl Scene {
         check_camera(camera_in_world)?;
         let w = 2 * h;
         let origin = to_f32_3(camera_in_world);
-        let columns: Vec<(f32, f32)> = (0..w)
-            .map(|u| {
-                let theta = std::f64::consts::TAU * (u as f64 + 0.5) / w as f64 - std::f64::consts::PI;
-                (theta.sin() as f32, theta.cos() as f32)
-            })
-            .collect();
-        let rows: Vec<Vec<Sample>> = (0..h)
-            .into_par_iter()
+        let rows: Vec<(f32, f32)> = (0..h)
             .map(|v| {
                 let polar = std::f64::consts::PI * (v as f64 + 0.5) / h as f64;
-                let (sp, cp) = (polar.sin() as f32, polar.cos() as f32);
-                columns.iter().map(|&(st, ct)| self.trace(origin, [sp * st, sp * ct, cp])).collect()
+                (polar.sin() as f32, polar.cos() as f32)
             })
             .collect();
-        Ok(Frame::from_samples(h, w, rows.into_iter().flatten().collect()))
+        let columns: Vec<Vec<Sample>> = (0..w)
+            .into_par_iter()
+            .map_init(
+                || (Vec::new(), Vec::new()),
+                |(spans, seen), u| {
+                    let theta = std::f64::consts::TAU * (u as f64 + 0.5) / w as f64 - std::f64::consts::PI;
+                    let hdir = [theta.sin() as f32, theta.cos() as f32];
+                    self.column_spans(origin, hdir, spans, seen);
+                    rows.iter().map(|&(sp, cp)| self.column_pixel(origin, hdir, sp, cp, spans)).collect()
+                },
+            )
+            .collect();
+        let mut frame = Frame {
+            height: h,
+            width: w,
+            rgb: vec![0; 3 * w * h],
+            depth: vec![0.0; w * h],
+            semantic: vec![0; w * h],
+            instance: vec![0; w * h],
+        };
+        for (u, column) in columns.iter().enumerate() {
+            for (v, s) in column.iter().enumerate() {
+                let k = v * w + u;
+                frame.rgb[3 * k..3 * k + 3].copy_from_slice(&s.rgb);
+                frame.depth[k] = s.depth;
+                frame.semantic[k] = s.semantic;
+                frame.instance[k] = s.instance;
+            }
+        }
+        Ok(frame)
+    }
+
+    /// One panorama pixel: polar angle with sine `sp` and cosine `cp`, on the column with horizontal direction `hdir`.
+    fn column_pixel(&self, origin: [f32; 3], hdir: [f32; 2], sp: f32, cp: f32, spans: &[Span]) -> Sample {
+        let dir = [sp * hdir[0], sp * hdir[1], cp];
+        // Height gained per metre of horizontal travel.
+        let slope = cp / sp;
+        let s_plane = if cp < 0.0 {
+            -origin[2] / slope
+        } else if cp > 0.0 {
+            (self.ceiling - origin[2]) / slope
+        } else {
+            f32::INFINITY
+        };
+        let mut best_s = s_plane.min(MAX_RANGE * sp);
+        let mut best: Option<(usize, [f32; 3])> = None;
+        for span in spans {
+            if span.enter >= best_s {
+                break;
+            }
+            // Horizontal distances at which the ray is within the solid's height.
+            let (lo, hi) = if slope > 0.0 {
+                ((span.z[0] - origin[2]) / slope, (span.z[1] - origin[2]) / slope)
+            } else if slope < 0.0 {
+                ((span.z[1] - origin[2]) / slope, (span.z[0] - origin[2]) / slope)
+            } else if origin[2] >= span.z[0] && origin[2] <= span.z[1] {
+                (f32::NEG_INFINITY, f32::INFINITY)
+            } else {
+                continue;
+            };
+            let (enter, exit) = (span.enter.max(lo), span.exit.min(hi));
+            if enter <= exit && enter < best_s {
+                let normal = if lo <= span.enter {
+                    if span.normal == [0.0, 0.0] {
+                        continue; // The camera is inside the solid's footprint and height: not a visible face.
+                    }
+                    [span.normal[0], span.normal[1], 0.0]
+                } else if slope > 0.0 {
+                    [0.0, 0.0, -1.0]
+                } else {
+                    [0.0, 0.0, 1.0]
+                };
+                best_s = enter;
+                best = Some((span.prim as usize, normal));
+            }
+        }
+        let t = best_s / sp;
+        let t_plane = s_plane / sp;
+        self.finish(origin, dir, t, best, t_plane)
     }
 
     /// Render a pinhole view looking at (heading, elevation) in radians.

@@ -89,6 +89,60 @@ impl Default for WorldConfig {
     }
 }
 
+/// The sizes of a written world (`world.json`), enough to regenerate it with the default generator settings.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct WorldManifest {
+    /// Master seed.
+    pub seed: u64,
+    /// Houses of train.
+    pub train_houses: usize,
+    /// Houses of val_unseen.
+    pub val_unseen_houses: usize,
+    /// Houses of test.
+    pub test_houses: usize,
+    /// R2R paths per house.
+    pub paths_per_house: usize,
+    /// R2R val_seen paths per training house.
+    pub val_seen_paths_per_house: usize,
+    /// REVERIE goals per house.
+    pub reverie_per_house: usize,
+}
+
+impl WorldManifest {
+    /// The manifest of a configuration.
+    pub fn of(config: &WorldConfig) -> Self {
+        Self {
+            seed: config.seed,
+            train_houses: config.train_houses,
+            val_unseen_houses: config.val_unseen_houses,
+            test_houses: config.test_houses,
+            paths_per_house: config.paths_per_house,
+            val_seen_paths_per_house: config.val_seen_paths_per_house,
+            reverie_per_house: config.reverie_per_house,
+        }
+    }
+
+    /// The configuration it describes (other settings at their defaults).
+    pub fn config(&self) -> WorldConfig {
+        WorldConfig {
+            seed: self.seed,
+            train_houses: self.train_houses,
+            val_unseen_houses: self.val_unseen_houses,
+            test_houses: self.test_houses,
+            paths_per_house: self.paths_per_house,
+            val_seen_paths_per_house: self.val_seen_paths_per_house,
+            reverie_per_house: self.reverie_per_house,
+            ..WorldConfig::default()
+        }
+    }
+
+    /// Read `world.json`.
+    pub fn load(path: &Path) -> Result<Self> {
+        let bytes = crate::error::read_file(path)?;
+        serde_json::from_slice(&bytes).map_err(|e| EnvError::json(path, &e))
+    }
+}
+
 /// One house of the world with what was derived from it.
 #[derive(Debug, Clone)]
 pub struct WorldHouse {
@@ -317,7 +371,9 @@ impl World {
             )?;
         }
         write_file(&dir.join("reverie").join("BBoxes.json"), &json(&self.bboxes))?;
-        Ok(())
+        let mut manifest = serde_json::to_vec_pretty(&WorldManifest::of(&self.config)).unwrap_or_default();
+        manifest.push(b'\n');
+        write_file(&dir.join("world.json"), &manifest)
     }
 }
 

@@ -268,3 +268,17 @@ fn splits_use_the_right_houses() {
         assert!((5..=7).contains(&ep.path.len()), "path of {} viewpoints", ep.path.len());
     }
 }
+
+#[test]
+fn committed_fixture_world_regenerates_byte_for_byte() {
+    let fixture = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../fixtures/world"));
+    let manifest = sali_env::world::WorldManifest::load(&fixture.join("world.json")).unwrap();
+    let out = tempfile::tempdir().unwrap();
+    World::generate(&manifest.config()).unwrap().write(out.path()).unwrap();
+    let (ours, committed) = (files(out.path()), files(fixture));
+    for (name, bytes) in &ours {
+        assert!(committed.get(name) == Some(bytes), "fixtures/world/{name} is stale: regenerate it (see its README)");
+    }
+    // The README is the only committed file the generator does not write.
+    assert_eq!(committed.len(), ours.len() + 1, "unexpected files in fixtures/world");
+}
