@@ -172,6 +172,19 @@ fn cpu_benches(c: &mut Criterion<ThreadCpu>) {
         group.bench_with_input(BenchmarkId::new("unproject+splat/single", &label), &frames, |b, f| {
             b.iter(|| ws.reproject(black_box(f), Threads::Single))
         });
+        let mut clouds: Vec<PointCloud> = frames.iter().map(|f| f.unproject(Threads::Single)).collect();
+        group.bench_with_input(BenchmarkId::new("unproject_only/single", &label), &frames, |b, f| {
+            b.iter(|| {
+                for (frame, cloud) in f.iter().zip(clouds.iter_mut()) {
+                    frame.unproject_into(Threads::Single, cloud);
+                }
+            })
+        });
+        let refs: Vec<&PointCloud> = clouds.iter().collect();
+        let (splatter, guidance) = (&mut ws.splatter, &mut ws.guidance);
+        group.bench_with_input(BenchmarkId::new("splat_only/single", &label), &refs, |b, r| {
+            b.iter(|| splatter.splat_into(black_box(r), &[], &pose(TARGET), Threads::Single, guidance))
+        });
     }
     group.finish();
 }
