@@ -3,7 +3,12 @@
 //! Each task lives in its own module with a `run` function; `main` only parses flags and dispatches.
 
 mod bench_eval;
+mod check_parity;
+mod convert_duet;
 mod eval;
+mod gen_world;
+mod reproject;
+mod world_stats;
 
 use std::path::PathBuf;
 
@@ -23,6 +28,16 @@ enum Task {
     /// Benchmarks that compare with the peers' Python code.
     #[command(subcommand)]
     Bench(BenchTask),
+    /// Generate the procedural Matterport-format world (connectivity, R2R, REVERIE, BBoxes, houses).
+    GenWorld(gen_world::GenWorldArgs),
+    /// Statistics of a world (or of real Matterport/R2R data) as a markdown table.
+    WorldStats(world_stats::WorldStatsArgs),
+    /// Reproject a panorama (RGB, depth, semantics PNGs) from one pose into another and write the guidance images.
+    Reproject(reproject::ReprojectArgs),
+    /// Convert a DUET PyTorch checkpoint to safetensors with the model's key names.
+    ConvertDuet(convert_duet::ConvertDuetArgs),
+    /// Run the candle policy on a reference folder and compare every tensor with DUET's.
+    CheckParity(check_parity::CheckParityArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -42,5 +57,10 @@ fn main() -> anyhow::Result<()> {
     match cli.task {
         Task::Eval(args) => eval::run(&args),
         Task::Bench(BenchTask::Eval(args)) => bench_eval::run(&args),
+        Task::GenWorld(args) => gen_world::run(&args),
+        Task::WorldStats(args) => world_stats::run(&args),
+        Task::Reproject(args) => reproject::run(args),
+        Task::ConvertDuet(args) => convert_duet::run(args),
+        Task::CheckParity(args) => check_parity::run(args),
     }
 }
