@@ -266,3 +266,35 @@ fn duet_protocol_warns_about_missing_and_duplicates() {
     let dup = d.run("r2r_val_unseen_duplicate_first", Protocol::Duet, SubmissionFormat::Auto).unwrap();
     assert_eq!(dup.warnings.len(), 1);
 }
+
+/// R2R val_seen with a submission that follows every annotated path. Expected numbers: Matterport3DSimulator
+/// `eval.py` @589d091b scores 1,020 items (path 757's fourth instruction is never expected), TL 10.185448644164826;
+/// DUET `eval_metrics` @93e8b233 scores 1,021, TL 10.186418231418834 (both run on this machine on the same input).
+#[test]
+fn val_seen_id_rules() {
+    let Some(conn) = common::shared("data/matterport/connectivity") else { return };
+    let Some(path) = common::shared("data/r2r/R2R_val_seen.json") else { return };
+    let episodes: Vec<sali_eval::R2rEpisode> = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    let predictions = episodes
+        .iter()
+        .flat_map(|ep| {
+            (0..ep.instructions.len()).map(move |k| sali_eval::Prediction {
+                instr_id: format!("{}_{k}", ep.path_id),
+                path: ep.path.clone(),
+                segments: ep.path.len(),
+                pred_obj_id: None,
+            })
+        })
+        .collect();
+    let sub = Submission { predictions };
+    let ann = Annotations::r2r(&episodes);
+    let connectivity = Connectivity::load(&conn, &ann.scans()).unwrap();
+    let eval = Evaluator::new(&connectivity, &ann, None);
+    let official = eval.evaluate(&sub, &EvalConfig::default()).unwrap();
+    assert_eq!(official.summary.n, 1020);
+    close("official TL", official.summary.tl, 10.185448644164826, 1e-9);
+    assert_eq!(official.warnings, [sali_eval::Warning::Extra { instr_id: "757_3".into() }]);
+    let duet = eval.evaluate(&sub, &EvalConfig { protocol: Protocol::Duet, allow_jumps: false }).unwrap();
+    assert_eq!(duet.summary.n, 1021);
+    close("DUET TL", duet.summary.tl, 10.186418231418834, 1e-9);
+}
