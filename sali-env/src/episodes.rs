@@ -358,8 +358,9 @@ impl<'a> InstructionWriter<'a> {
             // Mixed instructions leave out some doors and landmarks, as people do, to stay near R2R's length.
             if style == Style::Mixed {
                 let skip = match event {
-                    Event::Door => rng.random_bool(0.6),
-                    Event::Pass { .. } => rng.random_bool(0.35),
+                    Event::Door => rng.random_bool(0.7),
+                    Event::Pass { .. } => rng.random_bool(0.5),
+                    Event::Turn(_) => rng.random_bool(0.3),
                     _ => false,
                 };
                 if skip {

@@ -103,3 +103,48 @@ fn panoramas_round_trip_through_png_files() {
         other => panic!("expected an image error, got {other:?}"),
     }
 }
+
+#[test]
+fn runs_on_real_matterport_graphs() {
+    let Some(r2r) = common::shared_file("data/r2r/R2R_val_unseen.json") else { return };
+    let Some(dir) = common::shared_file("data/matterport/connectivity") else { return };
+    let annotations = sali_eval::Annotations::load_r2r(&[&r2r]).unwrap();
+    let id = &annotations.official_ids()[0];
+    let gt = annotations.get(id).unwrap();
+    let connectivity = Connectivity::load(&dir, &[gt.scan.to_string()]).unwrap();
+    let empty = tempfile::tempdir().unwrap();
+    let mut sim = Simulator::new(connectivity, DiskSource::new(empty.path(), ViewConfig::default()));
+    sim.new_episode(&gt.scan, &gt.path[0], 0.0).unwrap();
+    for next in &gt.path[1..] {
+        assert!(sim.candidates().unwrap().iter().any(|c| &c.viewpoint == next), "{next} is not a candidate");
+        sim.step(next).unwrap();
+    }
+    // No panoramas on disk for real scans: a typed error, not a panic.
+    assert!(matches!(sim.observation(&ObservationConfig::default()), Err(EnvError::UnknownScan { .. })));
+}
+
+#[test]
+fn render_source_reads_a_world_directory() {
+    let fixture = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../fixtures/world"));
+    let scans: Vec<String> =
+        std::fs::read_to_string(fixture.join("connectivity/scans.txt")).unwrap().lines().map(String::from).collect();
+    let source =
+        RenderSource::from_world_dir(fixture, &scans[..1], PanoramaConfig { height: 16 }, ViewConfig::default())
+            .unwrap();
+    let records =
+        sali_eval::connectivity::read_records(&fixture.join(format!("connectivity/{}_connectivity.json", scans[0])))
+            .unwrap();
+    let first = source.panorama(&scans[0], &records[0].image_id).unwrap();
+    let again = source.panorama(&scans[0], &records[0].image_id).unwrap();
+    assert!(std::sync::Arc::ptr_eq(&first, &again), "the second request is served from the cache");
+    assert!(matches!(source.panorama(&scans[0], "deadbeef"), Err(EnvError::UnknownViewpoint { .. })));
+    assert!(matches!(
+        RenderSource::from_world_dir(
+            fixture,
+            &["NoSuchScan0".into()],
+            PanoramaConfig::default(),
+            ViewConfig::default()
+        ),
+        Err(EnvError::UnknownScan { .. })
+    ));
+}

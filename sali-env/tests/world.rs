@@ -61,8 +61,8 @@ fn follow_annotations(annotations: &Annotations, with_objects: bool) -> Submissi
         .iter()
         .filter_map(|id| annotations.get(id))
         .map(|gt| SubmissionItem {
-            instr_id: gt.instr_id.clone(),
-            trajectory: gt.path.iter().map(|vp| (vp.clone(), 0.0, 0.0)).collect(),
+            instr_id: gt.instr_id.to_string(),
+            trajectory: gt.path.iter().map(|vp| (vp.to_string(), 0.0, 0.0)).collect(),
             pred_obj_id: if with_objects { gt.obj_id.as_ref().and_then(|o| o.parse().ok()) } else { None },
         })
         .collect();
@@ -281,4 +281,35 @@ fn committed_fixture_world_regenerates_byte_for_byte() {
     }
     // The README is the only committed file the generator does not write.
     assert_eq!(committed.len(), ours.len() + 1, "unexpected files in fixtures/world");
+}
+
+#[test]
+fn bboxes_list_near_objects_with_consistent_boxes() {
+    let world = common::small_world();
+    let mut listed = 0;
+    for h in &world.houses {
+        for vp in &h.graph.viewpoints {
+            let objects = &world.bboxes[&format!("{}_{}", h.house.scan, vp.id)];
+            for (id, o) in objects {
+                let obj = h.house.object(id.parse().unwrap()).unwrap();
+                assert_eq!(o.name, obj.name);
+                assert!(
+                    obj.distance_to(vp.position) < 3.0,
+                    "{} listed from {:.2} m",
+                    o.name,
+                    obj.distance_to(vp.position)
+                );
+                assert_eq!(o.visible_pos.len(), o.bbox2d.len());
+                assert!(o.visible_pos.windows(2).all(|w| w[0] < w[1]) && o.visible_pos.iter().all(|&v| v < 36));
+                for [x, y, w, hgt] in &o.bbox2d {
+                    assert!(
+                        *x >= 0 && *y >= 0 && *w > 0 && *hgt > 0 && x + w <= 640 && y + hgt <= 480,
+                        "box {x} {y} {w} {hgt}"
+                    );
+                }
+                listed += 1;
+            }
+        }
+    }
+    assert!(listed > 100, "only {listed} visible objects listed");
 }
