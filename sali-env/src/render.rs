@@ -637,17 +637,16 @@ impl Scene {
                 (polar.sin() as f32, polar.cos() as f32)
             })
             .collect();
-        let columns: Vec<Vec<Sample>> = (0..w)
+        // The spans of every column first (small: a few per column), then rows in parallel, written in place.
+        let columns: Vec<([f32; 2], Vec<Span>)> = (0..w)
             .into_par_iter()
-            .map_init(
-                || (Vec::new(), Vec::new()),
-                |(spans, seen), u| {
-                    let theta = std::f64::consts::TAU * (u as f64 + 0.5) / w as f64 - std::f64::consts::PI;
-                    let hdir = [theta.sin() as f32, theta.cos() as f32];
-                    self.column_spans(origin, hdir, spans, seen);
-                    rows.iter().map(|&(sp, cp)| self.column_pixel(origin, hdir, sp, cp, spans)).collect()
-                },
-            )
+            .map_init(Vec::new, |seen, u| {
+                let theta = std::f64::consts::TAU * (u as f64 + 0.5) / w as f64 - std::f64::consts::PI;
+                let hdir = [theta.sin() as f32, theta.cos() as f32];
+                let mut spans = Vec::new();
+                self.column_spans(origin, hdir, &mut spans, seen);
+                (hdir, spans)
+            })
             .collect();
         let mut frame = Frame {
             height: h,
@@ -657,15 +656,22 @@ impl Scene {
             semantic: vec![0; w * h],
             instance: vec![0; w * h],
         };
-        for (u, column) in columns.iter().enumerate() {
-            for (v, s) in column.iter().enumerate() {
-                let k = v * w + u;
-                frame.rgb[3 * k..3 * k + 3].copy_from_slice(&s.rgb);
-                frame.depth[k] = s.depth;
-                frame.semantic[k] = s.semantic;
-                frame.instance[k] = s.instance;
-            }
-        }
+        frame
+            .rgb
+            .par_chunks_mut(3 * w)
+            .zip(frame.depth.par_chunks_mut(w))
+            .zip(frame.semantic.par_chunks_mut(w))
+            .zip(frame.instance.par_chunks_mut(w))
+            .zip(rows.par_iter())
+            .for_each(|((((rgb, depth), semantic), instance), &(sp, cp))| {
+                for (u, (hdir, spans)) in columns.iter().enumerate() {
+                    let s = self.column_pixel(origin, *hdir, sp, cp, spans);
+                    rgb[3 * u..3 * u + 3].copy_from_slice(&s.rgb);
+                    depth[u] = s.depth;
+                    semantic[u] = s.semantic;
+                    instance[u] = s.instance;
+                }
+            });
         Ok(frame)
     }
 
