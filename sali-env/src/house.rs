@@ -249,7 +249,7 @@ impl Object {
     /// Union of the footprints.
     pub fn footprint(&self) -> Rect {
         let mut r = self.shapes.first().map_or(Rect::new([0.0; 2], [0.0; 2]), Shape::footprint);
-        for s in &self.shapes[1..] {
+        for s in self.shapes.iter().skip(1) {
             let f = s.footprint();
             r = Rect::new(
                 [r.min[0].min(f.min[0]), r.min[1].min(f.min[1])],
@@ -361,6 +361,13 @@ impl House {
         }
         if !self.bounds.is_valid() {
             return bad(format!("degenerate or non-finite bounds {:?}", self.bounds));
+        }
+        // The renderer grids the plan in 0.5 m cells and stores room ids in a byte.
+        if self.bounds.width() > 1000.0 || self.bounds.depth() > 1000.0 {
+            return bad(format!("bounds {:?} are larger than 1 km", self.bounds));
+        }
+        if self.rooms.len() > 254 {
+            return bad(format!("{} rooms (at most 254)", self.rooms.len()));
         }
         if !(self.ceiling_height.is_finite() && self.ceiling_height > 0.5) {
             return bad(format!("ceiling height {} is not a finite height above 0.5 m", self.ceiling_height));
@@ -1088,5 +1095,12 @@ mod tests {
         nan.objects[0].shapes[0] = Shape::Cylinder { center: [f64::NAN, 0.0], radius: 0.2, z: [0.0, 1.0] };
         assert!(matches!(nan.validate(), Err(EnvError::InvalidHouse { .. })));
         assert!(matches!(House::load(&dir.path().join("missing.json")), Err(EnvError::Io { .. })));
+        let mut huge = h.clone();
+        huge.bounds.max[0] = 5000.0;
+        assert!(matches!(huge.validate(), Err(EnvError::InvalidHouse { message, .. }) if message.contains("1 km")));
+        let mut empty = h.clone();
+        empty.objects[0].shapes.clear();
+        assert!(matches!(empty.validate(), Err(EnvError::InvalidHouse { .. })));
+        assert_eq!(empty.objects[0].footprint(), Rect::new([0.0; 2], [0.0; 2]));
     }
 }

@@ -622,7 +622,7 @@ impl Scene {
     /// Render an equirectangular panorama (heading 0 = +y at the centre column) from `camera_in_world`.
     ///
     /// Column by column: the horizontal ray of a column is intersected once with the solids it passes
-    /// ([`Scene::column_spans`]), then each pixel finds its hit from the height its ray has at each span.
+    /// (`column_spans`), then each pixel finds its hit from the height its ray has at each span.
     pub fn render_panorama(&self, camera_in_world: [f64; 3], config: &PanoramaConfig) -> Result<Frame> {
         let h = config.height;
         if h == 0 || h > 8192 {
