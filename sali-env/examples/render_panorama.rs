@@ -16,8 +16,12 @@ fn main() -> anyhow::Result<()> {
     let scan = scans.lines().next().context("no scans")?.to_owned();
     let records =
         sali_eval::connectivity::read_records(&world.join("connectivity").join(format!("{scan}_connectivity.json")))?;
-    let source =
-        RenderSource::from_world_dir(&world, &[scan.clone()], PanoramaConfig { height }, ViewConfig::default())?;
+    let source = RenderSource::from_world_dir(
+        &world,
+        std::slice::from_ref(&scan),
+        PanoramaConfig { height },
+        ViewConfig::default(),
+    )?;
     let viewpoint = &records[records.len() / 2].image_id;
     let panorama = source.panorama(&scan, viewpoint)?;
     write_panorama_pngs(&panorama, &out, &scan, viewpoint)?;
