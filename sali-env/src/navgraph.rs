@@ -6,7 +6,7 @@
 //! and floor object. Candidates are then thinned to their Gabriel graph, witnessed only by viewpoints joined to both
 //! ends, within a shrunken circle (`witness_radius`): this keeps every candidate-connected pair connected (a dropped
 //! edge has a path of shorter candidate edges) while removing the near-collinear shortcuts. Furnished rooms of a few
-//! metres give a mean degree near 3.3 (Matterport: 4.07, in larger open spaces). The largest component is kept.
+//! metres give a mean degree near 4 (Matterport: 4.07). The largest component is kept.
 
 use std::collections::VecDeque;
 use std::path::Path;
@@ -43,14 +43,14 @@ pub struct GraphConfig {
 impl Default for GraphConfig {
     fn default() -> Self {
         Self {
-            min_spacing: 1.4,
+            min_spacing: 1.3,
             wall_margin: 0.35,
             furniture_clearance: 0.3,
             max_edge: 4.0,
             body_radius: 0.1,
             camera_height: [1.45, 1.6],
             attempts_per_m2: 12.0,
-            witness_radius: 0.3,
+            witness_radius: 0.2,
         }
     }
 }
