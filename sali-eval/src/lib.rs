@@ -28,6 +28,7 @@
 pub mod annotations;
 pub mod connectivity;
 mod error;
+pub mod inputs;
 pub mod metrics;
 pub mod numpy;
 pub mod report;
@@ -39,5 +40,6 @@ pub use annotations::{
 };
 pub use connectivity::{Connectivity, NodeIndex, ScanGraph, ViewpointRecord};
 pub use error::{EvalError, Result};
+pub use inputs::{EvalFiles, EvalInputs};
 pub use metrics::{ERROR_MARGIN, EvalConfig, Evaluator, ItemScore, Protocol, Report, Summary, Warning};
 pub use submission::{Prediction, Submission, SubmissionFormat, SubmissionItem};

@@ -8,10 +8,7 @@ use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
 use sali_eval::report::{JsonOutput, results_table, subset_summaries};
-use sali_eval::{
-    Annotations, Connectivity, EvalConfig, EvalError, Evaluator, ObjectVisibility, Protocol, Submission,
-    SubmissionFormat,
-};
+use sali_eval::{EvalConfig, EvalError, EvalFiles, EvalInputs, Protocol, SubmissionFormat, Task};
 
 #[derive(Debug, Parser)]
 #[command(name = "sali-eval", version, about = "Exact, fast R2R/REVERIE evaluation (official and DUET protocols)")]
@@ -81,16 +78,18 @@ fn run(cli: Cli) -> Result<(), EvalError> {
         TaskCmd::R2r(common) => (common, None),
         TaskCmd::Reverie { common, bboxes } => (common, Some(bboxes)),
     };
-    let paths: Vec<&Path> = common.annotations.iter().map(PathBuf::as_path).collect();
-    let annotations = match bboxes {
-        None => Annotations::load_r2r(&paths)?,
-        Some(_) => Annotations::load_reverie(&paths)?,
+    let files = EvalFiles {
+        task: if bboxes.is_some() { Task::Reverie } else { Task::R2r },
+        connectivity: common.connectivity.clone(),
+        annotations: common.annotations.clone(),
+        submission: common.submission.clone(),
+        format: common.format,
+        bboxes,
     };
-    let visibility = bboxes.as_deref().map(ObjectVisibility::load).transpose()?;
-    let submission = Submission::load(&common.submission, common.format)?;
-    let connectivity = Connectivity::load(&common.connectivity, &annotations.scans())?;
+    let inputs = EvalInputs::load(&files)?;
     let config = EvalConfig { protocol: common.protocol, allow_jumps: common.allow_jumps };
-    let report = Evaluator::new(&connectivity, &annotations, visibility.as_ref()).evaluate(&submission, &config)?;
+    let report = inputs.evaluate(&config)?;
+    let annotations = &inputs.annotations;
 
     const SHOWN: usize = 5;
     for w in report.warnings.iter().take(SHOWN) {
@@ -104,7 +103,7 @@ fn run(cli: Cli) -> Result<(), EvalError> {
             .map_err(|e| EvalError::Format { path: path.clone(), message: e.to_string() })?;
         write_atomically(path, text.as_bytes())?;
     }
-    let subsets = common.subsets.then(|| subset_summaries(&report, &annotations));
+    let subsets = common.subsets.then(|| subset_summaries(&report, annotations));
     let mut stdout = std::io::stdout().lock();
     let out = if common.json {
         let json = JsonOutput {

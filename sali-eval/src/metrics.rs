@@ -335,23 +335,40 @@ impl<'a> Evaluator<'a> {
     }
 
     /// Dijkstra from every viewpoint that is the first index of a lookup (trajectory and reference viewpoints), each
-    /// stopped once those viewpoints are settled, scans in parallel. This is far less than the all-pairs tables the
-    /// Python evaluators build.
+    /// stopped once the viewpoints it is looked up against (those of the items it appears in) are settled; sources in
+    /// parallel. This is far less than the all-pairs tables the Python evaluators build.
     fn distances(&self, resolved: &[Resolved<'_>]) -> HashMap<String, Distances> {
-        let mut sources: HashMap<&str, (&ScanGraph, Vec<bool>)> = HashMap::new();
+        // Per scan: source -> the nodes it is looked up against.
+        let mut targets: HashMap<&str, (&ScanGraph, Vec<Vec<NodeIndex>>)> = HashMap::new();
+        let mut nodes = Vec::new();
         for r in resolved {
-            let entry = sources.entry(r.graph.scan()).or_insert_with(|| (r.graph, vec![false; r.graph.len()]));
-            for &n in r.path.iter().chain(&r.reference) {
-                entry.1[n as usize] = true;
+            let entry = targets.entry(r.graph.scan()).or_insert_with(|| (r.graph, vec![Vec::new(); r.graph.len()]));
+            nodes.clear();
+            nodes.extend(r.path.iter().chain(&r.reference).copied());
+            nodes.sort_unstable();
+            nodes.dedup();
+            for &n in &nodes {
+                entry.1[n as usize].extend_from_slice(&nodes);
             }
         }
-        sources
+        targets
             .into_par_iter()
-            .map(|(scan, (graph, wanted))| {
-                let rows = wanted
-                    .iter()
+            .map(|(scan, (graph, per_source))| {
+                let rows = per_source
+                    .into_par_iter()
                     .enumerate()
-                    .map(|(s, &w)| if w { graph.dijkstra_to(s as NodeIndex, Some(&wanted)) } else { Vec::new() })
+                    .map(|(s, mut wanted)| {
+                        if wanted.is_empty() {
+                            return Vec::new();
+                        }
+                        wanted.sort_unstable();
+                        wanted.dedup();
+                        let mut mask = vec![false; graph.len()];
+                        for &t in &wanted {
+                            mask[t as usize] = true;
+                        }
+                        graph.dijkstra_to(s as NodeIndex, Some(&mask))
+                    })
                     .collect();
                 (scan.to_owned(), Distances { rows })
             })

@@ -48,7 +48,7 @@ pub struct Submission {
 #[derive(Deserialize)]
 struct RawItem {
     instr_id: Value,
-    trajectory: Vec<Vec<Elem>>,
+    trajectory: RawTrajectory,
     #[serde(default, rename = "predObjId", deserialize_with = "present")]
     pred_obj_id: Option<Value>,
     #[serde(default, deserialize_with = "present")]
@@ -58,6 +58,61 @@ struct RawItem {
 /// A key that is present maps to `Some`, even when its value is `null` (Python then compares `str(None)`).
 fn present<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Option<Value>, D::Error> {
     Value::deserialize(d).map(Some)
+}
+
+/// A trajectory as one flat list of step elements plus step boundaries: no allocation per step.
+#[derive(Debug, Default)]
+struct RawTrajectory {
+    elems: Vec<Elem>,
+    /// End (exclusive) of each step in `elems`.
+    step_ends: Vec<usize>,
+}
+
+impl RawTrajectory {
+    fn steps(&self) -> impl Iterator<Item = &[Elem]> {
+        let starts = std::iter::once(0).chain(self.step_ends.iter().copied());
+        starts.zip(&self.step_ends).map(|(a, &b)| &self.elems[a..b])
+    }
+}
+
+impl<'de> Deserialize<'de> for RawTrajectory {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        struct Steps;
+        impl<'de> serde::de::Visitor<'de> for Steps {
+            type Value = RawTrajectory;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a list of trajectory steps")
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<Self::Value, A::Error> {
+                let mut t = RawTrajectory::default();
+                while seq.next_element_seed(StepSeed(&mut t.elems))?.is_some() {
+                    t.step_ends.push(t.elems.len());
+                }
+                Ok(t)
+            }
+        }
+        /// Appends one step's elements to the shared list.
+        struct StepSeed<'a>(&'a mut Vec<Elem>);
+        impl<'de> serde::de::DeserializeSeed<'de> for StepSeed<'_> {
+            type Value = ();
+            fn deserialize<D: serde::Deserializer<'de>>(self, d: D) -> std::result::Result<(), D::Error> {
+                d.deserialize_seq(self)
+            }
+        }
+        impl<'de> serde::de::Visitor<'de> for StepSeed<'_> {
+            type Value = ();
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a trajectory step (a list)")
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<(), A::Error> {
+                while let Some(e) = seq.next_element::<Elem>()? {
+                    self.0.push(e);
+                }
+                Ok(())
+            }
+        }
+        d.deserialize_seq(Steps)
+    }
 }
 
 /// One element of a trajectory step, decoded without building a `serde_json::Value` (the hot path of loading).
@@ -180,7 +235,7 @@ impl Submission {
         let mut has_numeric = false;
         let mut has_strings = false;
         for (i, item) in raw.iter().enumerate() {
-            for (s, step) in item.trajectory.iter().enumerate() {
+            for (s, step) in item.trajectory.steps().enumerate() {
                 // DUET may write an empty segment; the standard form never has one.
                 if step.is_empty() {
                     has_strings = true;
@@ -219,17 +274,27 @@ impl Submission {
             let Value::String(instr_id) = item.instr_id else {
                 return Err(format_error(format!("item {i}: instr_id {} is not a string", item.instr_id)));
             };
-            let segments = item.trajectory.len();
+            let segments = item.trajectory.step_ends.len();
             let mut path = Vec::with_capacity(segments);
-            for step in item.trajectory {
+            let mut elems = item.trajectory.elems.into_iter();
+            let mut at = 0;
+            for &end in &item.trajectory.step_ends {
+                let step = elems.by_ref().take(end - at);
+                at = end;
                 match format {
-                    SubmissionFormat::Standard => match step.into_iter().next() {
-                        Some(Elem::Str(vp)) => path.push(vp),
-                        _ => {
-                            return Err(format_error(format!("instruction {instr_id}: a step has no viewpoint id")));
+                    SubmissionFormat::Standard => {
+                        let mut step = step;
+                        match step.next() {
+                            Some(Elem::Str(vp)) => path.push(vp),
+                            _ => {
+                                return Err(format_error(format!(
+                                    "instruction {instr_id}: a step has no viewpoint id"
+                                )));
+                            }
                         }
-                    },
-                    _ => path.extend(step.into_iter().filter_map(|v| match v {
+                        step.for_each(drop);
+                    }
+                    _ => path.extend(step.filter_map(|v| match v {
                         Elem::Str(s) => Some(s),
                         _ => None,
                     })),

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
-use sali_eval::{Annotations, Connectivity, EvalConfig, Evaluator, Protocol, R2rEpisode, Submission, SubmissionFormat};
+use sali_eval::{EvalConfig, EvalFiles, EvalInputs, Protocol, R2rEpisode, SubmissionFormat, Task};
 
 /// Flags of `cargo xtask bench eval`.
 #[derive(Debug, clap::Args)]
@@ -45,13 +45,17 @@ pub fn run(args: &BenchEvalArgs) -> anyhow::Result<()> {
             let mut last = None;
             for _ in 0..args.runs.max(1) {
                 let t0 = Instant::now();
-                let ann = Annotations::load_r2r(&[&ann_path])?;
-                let sub = Submission::load(&sub_path, SubmissionFormat::Auto)?;
-                let connectivity = Connectivity::load(&conn, &ann.scans())?;
-                let report = Evaluator::new(&connectivity, &ann, None)
-                    .evaluate(&sub, &EvalConfig { protocol, allow_jumps: false })?;
+                let inputs = EvalInputs::load(&EvalFiles {
+                    task: Task::R2r,
+                    connectivity: conn.clone(),
+                    annotations: vec![ann_path.clone()],
+                    submission: sub_path.clone(),
+                    format: SubmissionFormat::Auto,
+                    bboxes: None,
+                })?;
+                let report = inputs.evaluate(&EvalConfig { protocol, allow_jumps: false })?;
                 times.push(t0.elapsed().as_secs_f64() * 1e3);
-                last = Some((ann.scans().len(), report.summary.n));
+                last = Some((inputs.annotations.scans().len(), report.summary.n));
             }
             times.sort_by(f64::total_cmp);
             let (scans, n) = last.unwrap_or_default();
