@@ -84,7 +84,7 @@ pub fn duet_fusion(global_scores: &[f32], local_scores: &[f32], w: f32, m: Fusio
 /// SALI's `ŝ(n) = s^r(n) + Σ_{i→n} γ s^i(i)` for one sample, in place on the raw global scores.
 ///
 /// `imag_scores [Li]` are the imagination nodes' scores, `nearest_gmap_idx [Li]` the gmap index of each
-/// one's nearest navigable node (-2 = padding), `imag_masks [Li]` the valid imagination slots. Terms are
+/// one's nearest navigable node (-1 = none left, -2 = padding), `imag_masks [Li]` the valid imagination slots. Terms are
 /// added in imagination-node order, so the result is deterministic.
 pub fn imagination_fusion(
     real_scores: &mut [f32],
@@ -105,6 +105,10 @@ pub fn imagination_fusion(
             continue;
         }
         let n = nearest_gmap_idx[i];
+        // -1: no navigable node is left to receive the score (sali-graph's value when `no_vp_left`); nothing to add.
+        if n == -1 {
+            continue;
+        }
         if n < 1 || n as usize >= real_scores.len() {
             return Err(input_err(
                 "imag_nearest_gmap_idx",
@@ -121,6 +125,14 @@ mod tests {
     use super::*;
 
     const NEG: f32 = f32::NEG_INFINITY;
+
+    #[test]
+    fn imagination_without_a_navigable_node_adds_nothing() {
+        let mut s = vec![0.0, 1.0, 2.0];
+        imagination_fusion(&mut s, &[5.0, 7.0], &[-1, 2], &[true, true], 0.5).unwrap();
+        assert_eq!(s, vec![0.0, 1.0, 2.0 + 3.5]);
+        assert!(imagination_fusion(&mut s, &[5.0], &[-3], &[true], 0.5).is_err());
+    }
 
     #[test]
     fn duet_fusion_hand_case() {

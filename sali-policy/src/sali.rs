@@ -61,7 +61,7 @@ pub struct ImaginationInputs {
     pub imag_pos_fts: Tensor,
     /// `[B, Li]` u8 valid imagination slots.
     pub imag_masks: Tensor,
-    /// `[B, Li]` i64 gmap index of each imagination node's nearest navigable node; -2 = padding.
+    /// `[B, Li]` i64 gmap index of each imagination node's nearest navigable node; -1 = none left, -2 = padding.
     pub imag_nearest_gmap_idx: Tensor,
     /// `[B, Lg + Li, Lg + Li]` f32 distances over the hybrid graph (replaces `gmap_pair_dists`).
     pub hybrid_pair_dists: Tensor,
