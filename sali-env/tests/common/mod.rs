@@ -1,31 +1,12 @@
 //! Helpers shared by the integration tests (each test binary uses some of them).
 #![allow(dead_code)]
 
-use std::path::PathBuf;
 use std::sync::OnceLock;
 
 use sali_env::world::{World, WorldConfig};
 
-/// `$SALI_SHARED`, else `../shared` next to the workspace.
-pub fn shared_dir() -> PathBuf {
-    std::env::var_os("SALI_SHARED")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared")))
-}
-
-/// A file under the shared directory, or `None` (with a printed reason) when it is absent; with
-/// `SALI_REQUIRE_SHARED=1` an absent file fails the test instead.
-pub fn shared_file(relative: &str) -> Option<PathBuf> {
-    let path = shared_dir().join(relative);
-    if path.exists() {
-        return Some(path);
-    }
-    if std::env::var("SALI_REQUIRE_SHARED").is_ok_and(|v| v == "1") {
-        panic!("SALI_REQUIRE_SHARED=1 but {} is absent", path.display());
-    }
-    eprintln!("skipping: {} is absent", path.display());
-    None
-}
+#[allow(unused_imports)]
+pub use sali_testkit::{shared as shared_file, shared_dir};
 
 /// A small world, generated once per test binary.
 pub fn small_config(seed: u64) -> WorldConfig {

@@ -4,30 +4,10 @@
 #[allow(dead_code)]
 pub mod world;
 
-use std::path::PathBuf;
-
 use safetensors::{Dtype, SafeTensors};
 
-/// `$SALI_SHARED`, else `../shared` relative to the workspace root.
-pub fn shared_dir() -> PathBuf {
-    match std::env::var_os("SALI_SHARED") {
-        Some(dir) => PathBuf::from(dir),
-        None => PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared")),
-    }
-}
-
-/// The path of a shared file, or `None` (after saying why) when it is absent and
-/// `SALI_REQUIRE_SHARED` is not `1`; with `SALI_REQUIRE_SHARED=1` a missing file fails the test.
-pub fn shared_file(relative: &str) -> Option<PathBuf> {
-    let path = shared_dir().join(relative);
-    if path.is_file() {
-        return Some(path);
-    }
-    let required = std::env::var("SALI_REQUIRE_SHARED").is_ok_and(|v| v == "1");
-    assert!(!required, "SALI_REQUIRE_SHARED=1 but {} is missing", path.display());
-    eprintln!("skipping: {} not found (set SALI_SHARED)", path.display());
-    None
-}
+#[allow(unused_imports)]
+pub use sali_testkit::{shared as shared_file, shared_dir};
 
 /// A reference tensor converted to a flat vector with its shape.
 #[derive(Debug, Clone, PartialEq)]
