@@ -309,8 +309,9 @@ impl ToTarget<'_> {
     }
 }
 
-/// One tier's z-buffer: min range (f64 bits) and winner key per target pixel. Atomics so the rayon path can
-/// use fetch_min / fetch_max; the single-threaded path uses plain access through `get_mut`.
+/// One tier's z-buffer: min range (f64 bits) and winner key per target pixel. Atomics so that the parallel
+/// gather can read them through a shared reference; the z passes write through `get_mut` (measured faster on 2
+/// cores than parallel `fetch_min` / `fetch_max`).
 #[derive(Debug, Default)]
 struct ZBuffer {
     zmin_bits: Vec<AtomicU64>,
@@ -409,23 +410,24 @@ impl ZBuffer {
                         }
                     });
                 }
-                self.zmin_bits.par_iter().for_each(|z| z.store(empty_z, Ordering::Relaxed));
-                self.keys.par_iter().for_each(|k| k.store(0, Ordering::Relaxed));
-                // Positive f64s order like their bit patterns, so an integer fetch_min is a float min.
-                let zmin_bits = &self.zmin_bits;
-                hits.par_iter().filter(|h| h.pixel != u32::MAX).for_each(|h| {
-                    zmin_bits[h.pixel as usize].fetch_min(h.range_m.to_bits(), Ordering::Relaxed);
-                });
-                let keys = &self.keys;
-                hits.par_iter().enumerate().for_each(|(point, h)| {
+                // The z-buffer passes are a few memory operations per point: on a couple of cores, atomics and
+                // fine-grained tasks cost more than they save, so only the pixel lookup above runs in parallel.
+                self.zmin_bits.iter_mut().for_each(|z| *z.get_mut() = empty_z);
+                self.keys.iter_mut().for_each(|k| *k.get_mut() = 0);
+                for h in hits.iter().filter(|h| h.pixel != u32::MAX) {
+                    let z = self.zmin_bits[h.pixel as usize].get_mut();
+                    *z = (*z).min(h.range_m.to_bits());
+                }
+                for (point, h) in hits.iter().enumerate() {
                     if h.pixel == u32::MAX {
-                        return;
+                        continue;
                     }
-                    let zmin = f64::from_bits(zmin_bits[h.pixel as usize].load(Ordering::Relaxed));
+                    let zmin = f64::from_bits(*self.zmin_bits[h.pixel as usize].get_mut());
                     if h.range_m < zmin + Z_TOLERANCE_M {
-                        keys[h.pixel as usize].fetch_max(winner_key(h.class, h.range_m, point), Ordering::Relaxed);
+                        let k = self.keys[h.pixel as usize].get_mut();
+                        *k = (*k).max(winner_key(h.class, h.range_m, point));
                     }
-                });
+                }
             }
         }
     }
