@@ -369,10 +369,10 @@ impl ZBuffer {
             self.zmin_bits = (0..n).map(|_| AtomicU64::new(empty_z)).collect();
             self.keys = (0..n).map(|_| AtomicU64::new(0)).collect();
         }
+        self.zmin_bits.iter_mut().for_each(|z| *z.get_mut() = empty_z);
+        self.keys.iter_mut().for_each(|k| *k.get_mut() = 0);
         match threads {
             Threads::Single => {
-                self.zmin_bits.iter_mut().for_each(|z| *z.get_mut() = empty_z);
-                self.keys.iter_mut().for_each(|k| *k.get_mut() = 0);
                 // Locate and take the min range in one pass (one read of the points, one write of the hits).
                 for (cloud, &offset) in clouds.iter().zip(&self.offsets) {
                     let out = &mut hits[offset..offset + cloud.len()];
@@ -383,16 +383,6 @@ impl ZBuffer {
                             let z = self.zmin_bits[h.pixel as usize].get_mut();
                             *z = (*z).min(h.range_m.to_bits());
                         }
-                    }
-                }
-                for (point, h) in hits.iter().enumerate() {
-                    if h.pixel == u32::MAX {
-                        continue;
-                    }
-                    let zmin = f64::from_bits(*self.zmin_bits[h.pixel as usize].get_mut());
-                    if h.range_m < zmin + Z_TOLERANCE_M {
-                        let k = self.keys[h.pixel as usize].get_mut();
-                        *k = (*k).max(winner_key(h.class, h.range_m, point));
                     }
                 }
             }
@@ -412,22 +402,21 @@ impl ZBuffer {
                 }
                 // The z-buffer passes are a few memory operations per point: on a couple of cores, atomics and
                 // fine-grained tasks cost more than they save, so only the pixel lookup above runs in parallel.
-                self.zmin_bits.iter_mut().for_each(|z| *z.get_mut() = empty_z);
-                self.keys.iter_mut().for_each(|k| *k.get_mut() = 0);
                 for h in hits.iter().filter(|h| h.pixel != u32::MAX) {
                     let z = self.zmin_bits[h.pixel as usize].get_mut();
                     *z = (*z).min(h.range_m.to_bits());
                 }
-                for (point, h) in hits.iter().enumerate() {
-                    if h.pixel == u32::MAX {
-                        continue;
-                    }
-                    let zmin = f64::from_bits(*self.zmin_bits[h.pixel as usize].get_mut());
-                    if h.range_m < zmin + Z_TOLERANCE_M {
-                        let k = self.keys[h.pixel as usize].get_mut();
-                        *k = (*k).max(winner_key(h.class, h.range_m, point));
-                    }
-                }
+            }
+        }
+        // Winner among the points within the tolerance of the front surface; the same pass for both thread modes.
+        for (point, h) in hits.iter().enumerate() {
+            if h.pixel == u32::MAX {
+                continue;
+            }
+            let zmin = f64::from_bits(*self.zmin_bits[h.pixel as usize].get_mut());
+            if h.range_m < zmin + Z_TOLERANCE_M {
+                let k = self.keys[h.pixel as usize].get_mut();
+                *k = (*k).max(winner_key(h.class, h.range_m, point));
             }
         }
     }
