@@ -177,6 +177,10 @@ pub struct PixelLocator {
     column_guess: Vec<u32>,
     /// Row guess per bin of cos ε ∈ [−1, 1].
     row_guess: Vec<u32>,
+    /// Column k's two borders side by side, (sin, cos) of θ_k then of θ_{k+1}: one load in the batch path.
+    column_pairs: Vec<[f64; 4]>,
+    /// Row k's two borders side by side, cos(πk/H) then cos(π(k+1)/H).
+    row_pairs: Vec<[f64; 2]>,
 }
 
 /// Guess-table bins per pixel: the guess is off by one column or row for about 1/32 of points.
@@ -226,13 +230,13 @@ impl PixelLocator {
     pub fn new(size: PanoSize) -> Self {
         let (w, h) = (size.width(), size.height());
         let pi = std::f64::consts::PI;
-        let column_borders = (0..=w)
+        let column_borders: Vec<[f64; 2]> = (0..=w)
             .map(|k| {
                 let theta = 2.0 * pi * k as f64 / w as f64 - pi;
                 [theta.sin(), theta.cos()]
             })
             .collect();
-        let row_border_cos = (0..=h).map(|k| (pi * k as f64 / h as f64).cos()).collect();
+        let row_border_cos: Vec<f64> = (0..=h).map(|k| (pi * k as f64 / h as f64).cos()).collect();
         let column_bins = BINS_PER_PIXEL * w;
         let column_guess = (0..column_bins)
             .map(|i| {
@@ -249,7 +253,9 @@ impl PixelLocator {
                 v.min(h - 1) as u32
             })
             .collect();
-        Self { size, column_borders, row_border_cos, column_guess, row_guess }
+        let column_pairs = column_borders.windows(2).map(|b| [b[0][0], b[0][1], b[1][0], b[1][1]]).collect();
+        let row_pairs = row_border_cos.windows(2).map(|b| [b[0], b[1]]).collect();
+        Self { size, column_borders, row_border_cos, column_guess, row_guess, column_pairs, row_pairs }
     }
 
     /// The panorama size these tables are for.
@@ -310,6 +316,131 @@ impl PixelLocator {
         }
         v
     }
+}
+
+/// Points per [`PixelLocator::locate_batch`] call: its scratch arrays (≈ 50 B per point) stay in L1.
+pub(crate) const LOCATE_BATCH: usize = 256;
+
+/// World → target pano, `q = R_z(ψ)·(p − t)`, as the splat's fast path applies it.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct PanoFromWorld {
+    pub(crate) cos_psi: f64,
+    pub(crate) sin_psi: f64,
+    pub(crate) t: Point3<f64>,
+}
+
+impl PanoFromWorld {
+    pub(crate) fn new(pose: &PanoPose) -> Self {
+        let (cos_psi, sin_psi) = pose.heading_cos_sin();
+        Self { cos_psi, sin_psi, t: pose.position }
+    }
+
+    /// The same operations, in the same order, as the scalar splat path (results are bit-identical).
+    #[inline(always)]
+    pub(crate) fn apply(&self, p: &Point3<f64>) -> [f64; 3] {
+        let (dx, dy) = (p.x - self.t.x, p.y - self.t.y);
+        [self.cos_psi * dx - self.sin_psi * dy, self.sin_psi * dx + self.cos_psi * dy, p.z - self.t.z]
+    }
+}
+
+impl PixelLocator {
+    /// Batch form of [`Self::locate`] fused with the world → pano transform, for up to [`LOCATE_BATCH`] points:
+    /// `pixels[i] = v·W + u` and `ranges[i]` = range of point i, or `pixels[i] = none` where the point cannot
+    /// write (class 0, or range not in (0, `max_range`)).
+    ///
+    /// Bit-identical to [`Self::locate`]: the same guess tables and border tests, split into branch-free loops
+    /// that the compiler vectorises (inside a `pulp` dispatch, with AVX2 / AVX-512). A guess that the two
+    /// border tests do not confirm at once (about 1 point in 30) is finished by the scalar loops of
+    /// [`Self::locate`] from the same guess, so both paths reach the same pixel.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    // The negated comparisons are the exit conditions of `column`'s and `row`'s loops, NaN behaviour included.
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
+    pub(crate) fn locate_batch(
+        &self,
+        to_pano: &PanoFromWorld,
+        max_range: f64,
+        none: u32,
+        points: &[Point3<f64>],
+        classes: &[u8],
+        pixels: &mut [u32],
+        ranges: &mut [f64],
+    ) {
+        let n = points.len().min(LOCATE_BATCH).min(classes.len()).min(pixels.len()).min(ranges.len());
+        let (points, classes) = (&points[..n], &classes[..n]);
+        let (pixels, ranges) = (&mut pixels[..n], &mut ranges[..n]);
+        let (w, h) = (self.size.width(), self.size.height());
+        let (column_bins, row_bins) = (self.column_guess.len(), self.row_guess.len());
+        if n == 0 || self.column_pairs.len() != w || self.row_pairs.len() != h || column_bins == 0 || row_bins == 0 {
+            return;
+        }
+        // Fixed-length views let the compiler drop the bounds checks of the table loads below.
+        let (column_guess, row_guess) = (&self.column_guess[..column_bins], &self.row_guess[..row_bins]);
+        let (column_pairs, row_pairs) = (&self.column_pairs[..w], &self.row_pairs[..h]);
+        let mut qx = [0.0f64; LOCATE_BATCH];
+        let mut qy = [0.0f64; LOCATE_BATCH];
+        let mut cos_polar = [0.0f64; LOCATE_BATCH];
+        let mut column_bin = [0u32; LOCATE_BATCH];
+        let mut row_bin = [0u32; LOCATE_BATCH];
+        let mut valid = [false; LOCATE_BATCH];
+        // Pass 1, arithmetic only: transform, range, cos ε and the two guess-table bins (as `locate`). The bin is
+        // clamped in f64 and truncated with the 2^52 trick, which vectorises where a saturating cast does not; it
+        // equals `locate`'s `(b as usize).min(bins − 1)` for every b ≥ 0 that is not NaN. A NaN bin only occurs
+        // for (x, y) = (0, 0), which the slow path recomputes, or for points that cannot write.
+        let (column_scale, row_scale) = (column_bins as f64, row_bins as f64);
+        let (last_column_bin, last_row_bin) = ((column_bins - 1) as f64, (row_bins - 1) as f64);
+        for i in 0..n {
+            let [x, y, z] = to_pano.apply(&points[i]);
+            let r = (x * x + y * y + z * z).sqrt();
+            let c = z / r;
+            let p = diamond_angle_branchless(x, y);
+            column_bin[i] = truncate_small((p * 0.25 * column_scale).min(last_column_bin));
+            row_bin[i] = truncate_small(((c + 1.0) * 0.5 * row_scale).max(0.0).min(last_row_bin));
+            qx[i] = x;
+            qy[i] = y;
+            cos_polar[i] = c;
+            ranges[i] = r;
+            // `r > 0` also rejects NaN; `locate` returns None there and the splat drops r ≥ max_range.
+            valid[i] = (classes[i] != 0) & (r > 0.0) & (r < max_range);
+        }
+        // Pass 2, table loads: the guesses and the two border tests per axis that confirm them.
+        let mut confirmed = [false; LOCATE_BATCH];
+        for i in 0..n {
+            let (x, y, c) = (qx[i], qy[i], cos_polar[i]);
+            let u = (column_guess[(column_bin[i] as usize).min(column_bins - 1)] as usize).min(w - 1);
+            let [s0, c0, s1, c1] = column_pairs[u];
+            // As `column`: at or after border u, and not at or after border u + 1; (0, 0) takes the slow path.
+            let column_ok =
+                ((u == 0) | (x * c0 - y * s0 >= 0.0)) & !(x * c1 - y * s1 >= 0.0) & !((x == 0.0) & (y == 0.0));
+            let v = (row_guess[(row_bin[i] as usize).min(row_bins - 1)] as usize).min(h - 1);
+            let [top, bottom] = row_pairs[v];
+            let row_ok = ((v == 0) | !(c > top)) & ((v + 1 >= h) | !(c <= bottom));
+            pixels[i] = (v * w + u) as u32;
+            confirmed[i] = column_ok & row_ok;
+        }
+        // Pass 3: finish the unconfirmed guesses with the scalar loops, and mark the points that cannot write.
+        for i in 0..n {
+            if valid[i] & !confirmed[i] {
+                pixels[i] = (self.row(cos_polar[i]) * w + self.column(qx[i], qy[i])) as u32;
+            }
+            pixels[i] = if valid[i] { pixels[i] } else { none };
+        }
+    }
+}
+
+/// `b as u32` for 0 ≤ b < 2^32 (not NaN): b's floor is an integer below 2^52, so adding 2^52 is exact and leaves
+/// it in the low mantissa bits.
+#[inline(always)]
+fn truncate_small(b: f64) -> u32 {
+    (b.floor() + 4_503_599_627_370_496.0).to_bits() as u32
+}
+
+/// [`diamond_angle`] with selects instead of branches (the same value for every input, NaN included).
+#[inline(always)]
+fn diamond_angle_branchless(x: f64, y: f64) -> f64 {
+    let s = x / (x.abs() + y.abs());
+    let negative_y = if x >= 0.0 { 4.0 - s } else { -s };
+    if y >= 0.0 { 2.0 + s } else { negative_y }
 }
 
 #[cfg(test)]

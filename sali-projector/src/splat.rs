@@ -2,15 +2,13 @@
 //! accumulation, and the guidance bundle the imagination models take.
 
 use std::collections::VecDeque;
-use std::sync::atomic::{AtomicU64, Ordering};
 
-use nalgebra::Point3;
 use rayon::prelude::*;
 
 use crate::Threads;
 use crate::cloud::{Channel, PanoFrame, PointCloud, RGB};
 use crate::error::{ProjectorError, Result};
-use crate::geometry::{DEPTH_SCALE_M, PanoPose, PanoSize, PixelLocator, Z_TOLERANCE_M};
+use crate::geometry::{DEPTH_SCALE_M, LOCATE_BATCH, PanoFromWorld, PanoPose, PanoSize, PixelLocator, Z_TOLERANCE_M};
 
 /// Most points one splat tier can hold: the winner key keeps a 25-bit point index (64 frames of 512×1024).
 pub const MAX_POINTS_PER_TIER: usize = 1 << 25;
@@ -119,11 +117,12 @@ pub fn splat(
 #[derive(Debug)]
 pub struct Splatter {
     locator: PixelLocator,
-    hits: Vec<Hit>,
     real: ZBuffer,
     imagined: ZBuffer,
     /// (cloud slot, local point index) of each pixel's winner; slot u32::MAX for empty pixels.
     winners: Vec<(u32, u32)>,
+    /// The instruction set the kernels are dispatched to (detected once; tests force the scalar fallback).
+    arch: pulp::Arch,
 }
 
 impl Splatter {
@@ -134,7 +133,13 @@ impl Splatter {
 
     /// A splatter using existing locator tables.
     pub fn with_locator(locator: PixelLocator) -> Self {
-        Self { locator, hits: Vec::new(), real: ZBuffer::default(), imagined: ZBuffer::default(), winners: Vec::new() }
+        Self {
+            locator,
+            real: ZBuffer::default(),
+            imagined: ZBuffer::default(),
+            winners: Vec::new(),
+            arch: pulp::Arch::new(),
+        }
     }
 
     /// The target size.
@@ -177,9 +182,9 @@ impl Splatter {
                 return Err(ProjectorError::TooManyPoints { points, max: MAX_POINTS_PER_TIER });
             }
         }
-        let Self { locator, hits, real: real_z, imagined: imagined_z, winners } = self;
-        real_z.build(hits, real, target, locator, None, threads);
-        imagined_z.build(hits, imagined, target, locator, Some(&real_z.keys), threads);
+        let Self { locator, real: real_z, imagined: imagined_z, winners, arch } = self;
+        real_z.build(real, target, locator, None, threads, *arch);
+        imagined_z.build(imagined, target, locator, Some(&real_z.keys), threads, *arch);
 
         let size = locator.size();
         let n = size.pixels();
@@ -248,6 +253,7 @@ impl Guidance {
 /// Winner key: class (8 bits) | inverted f32 range (31 bits) | inverted point index (25 bits).
 /// The maximum key is the largest class, then the nearest point, then the earliest point: a total order, so
 /// the result does not depend on thread scheduling. 0 means empty (void points never write).
+#[inline(always)]
 fn winner_key(class: u8, range_m: f64, point: usize) -> u64 {
     let range_bits = u64::from((range_m as f32).to_bits() & 0x7FFF_FFFF);
     let inverted_range = 0x7FFF_FFFF - range_bits;
@@ -263,59 +269,15 @@ fn key_point(key: u64) -> usize {
     MAX_POINTS_PER_TIER - 1 - (key & (MAX_POINTS_PER_TIER as u64 - 1)) as usize
 }
 
-/// A located point: target pixel (u32::MAX when it cannot write), class and range.
-#[derive(Debug, Clone, Copy)]
-struct Hit {
-    pixel: u32,
-    class: u8,
-    range_m: f64,
-}
-
-const NO_HIT: Hit = Hit { pixel: u32::MAX, class: 0, range_m: 0.0 };
-
-/// World → target pano: the per-point work of a splat, as a struct with an `#[inline(always)]` method so it is
-/// inlined into both the single-threaded and the rayon loops.
-struct ToTarget<'a> {
-    cos_psi: f64,
-    sin_psi: f64,
-    t: Point3<f64>,
-    w: usize,
-    max_range: f64,
-    locator: &'a PixelLocator,
-    blocked: Option<&'a [AtomicU64]>,
-}
-
-impl ToTarget<'_> {
-    #[inline(always)]
-    fn hit(&self, p: &Point3<f64>, class: u8) -> Hit {
-        if class == 0 {
-            return NO_HIT;
-        }
-        // pano_from_world: q = R_z(ψ)·(p − t).
-        let (dx, dy) = (p.x - self.t.x, p.y - self.t.y);
-        let q =
-            Point3::new(self.cos_psi * dx - self.sin_psi * dy, self.sin_psi * dx + self.cos_psi * dy, p.z - self.t.z);
-        match self.locator.locate(&q) {
-            Some(px) if px.range_m < self.max_range => {
-                let pixel = px.v * self.w + px.u;
-                if self.blocked.is_some_and(|b| b[pixel].load(Ordering::Relaxed) != 0) {
-                    NO_HIT
-                } else {
-                    Hit { pixel: pixel as u32, class, range_m: px.range_m }
-                }
-            }
-            _ => NO_HIT,
-        }
-    }
-}
-
-/// One tier's z-buffer: min range (f64 bits) and winner key per target pixel. Atomics so that the parallel
-/// gather can read them through a shared reference; the z passes write through `get_mut` (measured faster on 2
-/// cores than parallel `fetch_min` / `fetch_max`).
+/// One tier's z-buffer: min range (f64 bits) and winner key per target pixel, plus one spare slot at index
+/// `pixels` that points which cannot write are sent to, so the z passes need no branch.
 #[derive(Debug, Default)]
 struct ZBuffer {
-    zmin_bits: Vec<AtomicU64>,
-    keys: Vec<AtomicU64>,
+    zmin_bits: Vec<u64>,
+    keys: Vec<u64>,
+    /// Per point of the tier: target pixel (or the spare slot) and range.
+    pixels: Vec<u32>,
+    ranges: Vec<f64>,
     /// Start of each cloud in the tier's point index.
     offsets: Vec<usize>,
     /// False when the tier has no clouds (its buffers are then not reset).
@@ -324,100 +286,217 @@ struct ZBuffer {
 
 impl ZBuffer {
     fn key(&self, pixel: usize) -> u64 {
-        if self.active { self.keys[pixel].load(Ordering::Relaxed) } else { 0 }
+        if self.active { self.keys[pixel] } else { 0 }
     }
 
     fn zmin_m(&self, pixel: usize) -> f64 {
-        f64::from_bits(self.zmin_bits[pixel].load(Ordering::Relaxed))
+        f64::from_bits(self.zmin_bits[pixel])
     }
 
     fn build(
         &mut self,
-        hits: &mut Vec<Hit>,
         clouds: &[&PointCloud],
         target: &PanoPose,
         locator: &PixelLocator,
-        blocked: Option<&[AtomicU64]>,
+        blocked: Option<&[u64]>,
         threads: Threads,
+        arch: pulp::Arch,
     ) {
         self.active = !clouds.is_empty();
         if !self.active {
             return;
         }
         let n = locator.size().pixels();
+        let spare = n as u32;
         self.offsets.clear();
         let mut total = 0;
         for c in clouds {
             self.offsets.push(total);
             total += c.len();
         }
-        let (cos_psi, sin_psi) = target.heading_cos_sin();
-        let to_target = ToTarget {
-            cos_psi,
-            sin_psi,
-            t: target.position,
-            w: locator.size().width(),
-            // A point at or beyond 10.1 m fails `range < zmin + 0.1` for every zmin ≤ 10 m, and cannot lower zmin.
-            max_range: DEPTH_SCALE_M + Z_TOLERANCE_M,
-            locator,
-            blocked,
-        };
-        hits.clear();
-        hits.resize(total, NO_HIT);
+        let to_pano = PanoFromWorld::new(target);
+        // A point at or beyond 10.1 m fails `range < zmin + 0.1` for every zmin ≤ 10 m, and cannot lower zmin.
+        let max_range = DEPTH_SCALE_M + Z_TOLERANCE_M;
         let empty_z = DEPTH_SCALE_M.to_bits();
-        if self.zmin_bits.len() != n {
-            self.zmin_bits = (0..n).map(|_| AtomicU64::new(empty_z)).collect();
-            self.keys = (0..n).map(|_| AtomicU64::new(0)).collect();
-        }
-        self.zmin_bits.iter_mut().for_each(|z| *z.get_mut() = empty_z);
-        self.keys.iter_mut().for_each(|k| *k.get_mut() = 0);
+        let Self { zmin_bits, keys, pixels, ranges, offsets, .. } = self;
+        // Every element is overwritten below, so only a size change costs a fill.
+        pixels.resize(total, spare);
+        ranges.resize(total, 0.0);
+        zmin_bits.clear();
+        zmin_bits.resize(n + 1, empty_z);
+        keys.clear();
+        keys.resize(n + 1, 0);
+        let zmin = &mut zmin_bits[..n + 1];
+        let keys = &mut keys[..n + 1];
+        let locate = Locate { locator, to_pano, max_range, spare, blocked: blocked.map(|b| &b[..n + 1]) };
+        // Code inlined into a dispatch is compiled for the best instruction set the CPU has (AVX-512, AVX2 or
+        // baseline); the loops are plain Rust without fast-math, so every variant computes the same bits.
         match threads {
-            Threads::Single => {
-                // Locate and take the min range in one pass (one read of the points, one write of the hits).
-                for (cloud, &offset) in clouds.iter().zip(&self.offsets) {
-                    let out = &mut hits[offset..offset + cloud.len()];
-                    for ((slot, p), &c) in out.iter_mut().zip(cloud.points_in_world()).zip(cloud.semantic()) {
-                        let h = to_target.hit(p, c);
-                        *slot = h;
-                        if h.pixel != u32::MAX {
-                            let z = self.zmin_bits[h.pixel as usize].get_mut();
-                            *z = (*z).min(h.range_m.to_bits());
-                        }
-                    }
-                }
-            }
+            Threads::Single => arch.dispatch(LocateTier { locate: &locate, clouds, offsets, pixels, ranges, zmin }),
             Threads::Rayon => {
-                const CHUNK: usize = 4096;
-                for (cloud, &offset) in clouds.iter().zip(&self.offsets) {
-                    let out = &mut hits[offset..offset + cloud.len()];
-                    let (points, classes) = (cloud.points_in_world(), cloud.semantic());
-                    out.par_chunks_mut(CHUNK).enumerate().for_each(|(k, chunk)| {
-                        let start = k * CHUNK;
-                        let ps = &points[start..start + chunk.len()];
-                        let cs = &classes[start..start + chunk.len()];
-                        for ((h, p), &c) in chunk.iter_mut().zip(ps).zip(cs) {
-                            *h = to_target.hit(p, c);
-                        }
+                const CHUNK: usize = 16 * LOCATE_BATCH;
+                for (cloud, &offset) in clouds.iter().zip(offsets.iter()) {
+                    let px = &mut pixels[offset..offset + cloud.len()];
+                    let rg = &mut ranges[offset..offset + cloud.len()];
+                    px.par_chunks_mut(CHUNK).zip(rg.par_chunks_mut(CHUNK)).enumerate().for_each(|(k, (px, rg))| {
+                        arch.dispatch(LocateChunk { locate: &locate, cloud, start: k * CHUNK, pixels: px, ranges: rg })
                     });
                 }
                 // The z-buffer passes are a few memory operations per point: on a couple of cores, atomics and
                 // fine-grained tasks cost more than they save, so only the pixel lookup above runs in parallel.
-                for h in hits.iter().filter(|h| h.pixel != u32::MAX) {
-                    let z = self.zmin_bits[h.pixel as usize].get_mut();
-                    *z = (*z).min(h.range_m.to_bits());
-                }
+                arch.dispatch(LowerZmin { zmin, pixels, ranges });
             }
         }
         // Winner among the points within the tolerance of the front surface; the same pass for both thread modes.
-        for (point, h) in hits.iter().enumerate() {
-            if h.pixel == u32::MAX {
-                continue;
+        arch.dispatch(KeyPass { clouds, offsets, pixels, ranges, zmin, keys });
+    }
+}
+
+// The dispatched kernels are `WithSimd` types rather than closures: pulp inlines `with_simd` (and everything it
+// calls is `#[inline(always)]`) into its target-feature function, whereas a closure's body can be compiled out of
+// line, for the baseline instruction set.
+
+struct LocateTier<'a, 'b> {
+    locate: &'b Locate<'a>,
+    clouds: &'b [&'b PointCloud],
+    offsets: &'b [usize],
+    pixels: &'b mut [u32],
+    ranges: &'b mut [f64],
+    zmin: &'b mut [u64],
+}
+
+impl pulp::WithSimd for LocateTier<'_, '_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        locate_tier(self.locate, self.clouds, self.offsets, self.pixels, self.ranges, self.zmin)
+    }
+}
+
+struct LocateChunk<'a, 'b> {
+    locate: &'b Locate<'a>,
+    cloud: &'b PointCloud,
+    start: usize,
+    pixels: &'b mut [u32],
+    ranges: &'b mut [f64],
+}
+
+impl pulp::WithSimd for LocateChunk<'_, '_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        self.locate.run(self.cloud, self.start, self.pixels, self.ranges, |_, _| {})
+    }
+}
+
+struct LowerZmin<'b> {
+    zmin: &'b mut [u64],
+    pixels: &'b [u32],
+    ranges: &'b [f64],
+}
+
+impl pulp::WithSimd for LowerZmin<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        lower_zmin(self.zmin, self.pixels, self.ranges)
+    }
+}
+
+struct KeyPass<'b> {
+    clouds: &'b [&'b PointCloud],
+    offsets: &'b [usize],
+    pixels: &'b [u32],
+    ranges: &'b [f64],
+    zmin: &'b [u64],
+    keys: &'b mut [u64],
+}
+
+impl pulp::WithSimd for KeyPass<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        key_pass(self.clouds, self.offsets, self.pixels, self.ranges, self.zmin, self.keys)
+    }
+}
+
+/// Single-threaded locate of a whole tier, lowering zmin right after each batch, while it is still in L1.
+#[inline(always)]
+fn locate_tier(
+    locate: &Locate<'_>,
+    clouds: &[&PointCloud],
+    offsets: &[usize],
+    pixels: &mut [u32],
+    ranges: &mut [f64],
+    zmin: &mut [u64],
+) {
+    for (cloud, &offset) in clouds.iter().zip(offsets) {
+        let px = &mut pixels[offset..offset + cloud.len()];
+        let rg = &mut ranges[offset..offset + cloud.len()];
+        locate.run(cloud, 0, px, rg, |px, rg| lower_zmin(zmin, px, rg));
+    }
+}
+
+/// `keys[p] = max(keys[p], key)` for every point within the tolerance of its pixel's front surface.
+#[inline(always)]
+fn key_pass(clouds: &[&PointCloud], offsets: &[usize], pixels: &[u32], ranges: &[f64], zmin: &[u64], keys: &mut [u64]) {
+    for (cloud, &offset) in clouds.iter().zip(offsets) {
+        let px = &pixels[offset..offset + cloud.len()];
+        let rg = &ranges[offset..offset + cloud.len()];
+        for (i, ((&p, &r), &class)) in px.iter().zip(rg).zip(cloud.semantic()).enumerate() {
+            let p = p as usize;
+            let front = r < f64::from_bits(zmin[p]) + Z_TOLERANCE_M;
+            // Points that cannot write go to the spare slot, so no branch is needed here.
+            let key = if front { winner_key(class, r, offset + i) } else { 0 };
+            keys[p] = keys[p].max(key);
+        }
+    }
+}
+
+/// `zmin[p] = min(zmin[p], range)` per point (ranges are ≥ 0 or NaN, so their bit patterns order like the values
+/// wherever it matters: NaN only reaches the spare slot).
+#[inline(always)]
+fn lower_zmin(zmin: &mut [u64], pixels: &[u32], ranges: &[f64]) {
+    for (&p, &r) in pixels.iter().zip(ranges) {
+        let z = &mut zmin[p as usize];
+        *z = (*z).min(r.to_bits());
+    }
+}
+
+/// The per-point part of a tier's splat: world → target pixel and range.
+struct Locate<'a> {
+    locator: &'a PixelLocator,
+    to_pano: PanoFromWorld,
+    max_range: f64,
+    /// Pixel index of the z-buffer's spare slot.
+    spare: u32,
+    /// The real tier's keys, for an imagined tier.
+    blocked: Option<&'a [u64]>,
+}
+
+impl Locate<'_> {
+    /// Locates `cloud`'s points `start..start + pixels.len()` batch by batch; `after_batch` sees each batch.
+    #[inline(always)]
+    fn run(
+        &self,
+        cloud: &PointCloud,
+        start: usize,
+        pixels: &mut [u32],
+        ranges: &mut [f64],
+        mut after_batch: impl FnMut(&[u32], &[f64]),
+    ) {
+        let end = start + pixels.len();
+        let (points, classes) = (&cloud.points_in_world()[start..end], &cloud.semantic()[start..end]);
+        let batches = pixels.chunks_mut(LOCATE_BATCH).zip(ranges.chunks_mut(LOCATE_BATCH));
+        for ((px, rg), (ps, cs)) in batches.zip(points.chunks(LOCATE_BATCH).zip(classes.chunks(LOCATE_BATCH))) {
+            self.locator.locate_batch(&self.to_pano, self.max_range, self.spare, ps, cs, px, rg);
+            if let Some(blocked) = self.blocked {
+                // Imagined points only land where no real point won (the spare slot stays spare).
+                for p in px.iter_mut() {
+                    *p = if blocked[*p as usize] != 0 { self.spare } else { *p };
+                }
             }
-            let zmin = f64::from_bits(*self.zmin_bits[h.pixel as usize].get_mut());
-            if h.range_m < zmin + Z_TOLERANCE_M {
-                let k = self.keys[h.pixel as usize].get_mut();
-                *k = (*k).max(winner_key(h.class, h.range_m, point));
-            }
+            after_batch(px, rg);
         }
     }
 }
@@ -496,3 +575,6 @@ impl History {
         splatter.splat_into(&self.clouds(FrameKind::Real), &self.clouds(FrameKind::Imagined), target, threads, out)
     }
 }
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,262 @@
+//! The batched SIMD paths against the plain scalar projector they replaced, bit for bit, on seeded random scenes
+//! at both benchmark sizes, single-threaded, with rayon and on pulp's scalar fallback.
+//!
+//! The reference below is the crate's earlier one-point-at-a-time implementation: unprojection with per-row and
+//! per-column tables, [`PixelLocator::locate`] per point, an f64 z-buffer, the winner key, and the same merge.
+
+use nalgebra::Point3;
+
+use super::*;
+use crate::cloud::ChannelData;
+use crate::geometry::is_valid_range;
+use crate::synthetic::{Block, BoxRoom};
+
+/// SplitMix64: a tiny seeded generator, so the scenes are the same on every run.
+struct Rng(u64);
+
+impl Rng {
+    fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    fn below(&mut self, n: usize) -> usize {
+        (self.next_u64() % n as u64) as usize
+    }
+}
+
+/// The earlier scalar unprojection (same tables, same operation order).
+fn reference_unproject(frame: &PanoFrame) -> PointCloud {
+    let (size, pose) = (frame.size(), frame.pose());
+    let (w, h) = (size.width(), size.height());
+    let (cos_psi, sin_psi) = pose.heading_cos_sin();
+    let columns: Vec<[f64; 2]> = (0..w)
+        .map(|u| {
+            let phi = size.column_phi(u);
+            let (c, s) = (phi.cos(), phi.sin());
+            [cos_psi * c + sin_psi * s, -sin_psi * c + cos_psi * s]
+        })
+        .collect();
+    let t = pose.position;
+    let (mut points, mut classes, mut pixels) = (Vec::new(), Vec::new(), Vec::new());
+    for v in 0..h {
+        let eps = size.row_polar(v);
+        let (sin_eps, cos_eps) = (eps.sin(), eps.cos());
+        for (u, column) in columns.iter().enumerate() {
+            let i = v * w + u;
+            let (r, class) = (f64::from(frame.depth_m()[i]), frame.semantic()[i]);
+            if !is_valid_range(r) || class == 0 {
+                continue;
+            }
+            let horizontal = r * sin_eps;
+            points.push(Point3::new(t.x + horizontal * column[0], t.y + horizontal * column[1], t.z + r * cos_eps));
+            classes.push(class);
+            pixels.push(i as u32);
+        }
+    }
+    let mut cloud = PointCloud::from_points(points, classes).expect("finite points");
+    for ch in frame.channels() {
+        let mut data = ch.data.zeros_like(0);
+        data.extend_gather(&ch.data, &pixels, ch.components);
+        cloud = cloud.with_channel(Channel::new(ch.name.clone(), ch.components, data)).expect("channel");
+    }
+    cloud
+}
+
+/// One tier of the earlier scalar z-buffer: (zmin, key) per pixel, and the tier's cloud offsets.
+fn reference_tier(
+    clouds: &[&PointCloud],
+    target: &PanoPose,
+    locator: &PixelLocator,
+    blocked: Option<&[u64]>,
+) -> (Vec<f64>, Vec<u64>, Vec<usize>) {
+    let (n, w) = (locator.size().pixels(), locator.size().width());
+    let (cos_psi, sin_psi) = target.heading_cos_sin();
+    let t = target.position;
+    let mut hits = Vec::new();
+    let mut offsets = Vec::new();
+    for cloud in clouds {
+        offsets.push(hits.len());
+        for (p, &class) in cloud.points_in_world().iter().zip(cloud.semantic()) {
+            let (dx, dy) = (p.x - t.x, p.y - t.y);
+            let q = Point3::new(cos_psi * dx - sin_psi * dy, sin_psi * dx + cos_psi * dy, p.z - t.z);
+            let hit = match locator.locate(&q) {
+                Some(px) if class != 0 && px.range_m < DEPTH_SCALE_M + Z_TOLERANCE_M => {
+                    let pixel = px.v * w + px.u;
+                    (blocked.is_none_or(|b| b[pixel] == 0)).then_some((pixel, class, px.range_m))
+                }
+                _ => None,
+            };
+            hits.push(hit);
+        }
+    }
+    let mut zmin = vec![DEPTH_SCALE_M; n];
+    for &(pixel, _, r) in hits.iter().flatten() {
+        zmin[pixel] = zmin[pixel].min(r);
+    }
+    let mut keys = vec![0u64; n];
+    for (point, hit) in hits.iter().enumerate() {
+        if let Some((pixel, class, r)) = *hit
+            && r < zmin[pixel] + Z_TOLERANCE_M
+        {
+            keys[pixel] = keys[pixel].max(winner_key(class, r, point));
+        }
+    }
+    (zmin, keys, offsets)
+}
+
+/// The earlier scalar splat and merge.
+fn reference_splat(
+    real: &[&PointCloud],
+    imagined: &[&PointCloud],
+    target: &PanoPose,
+    locator: &PixelLocator,
+) -> Guidance {
+    let size = locator.size();
+    let n = size.pixels();
+    let (real_z, real_keys, real_offsets) = reference_tier(real, target, locator, None);
+    let (imagined_z, imagined_keys, imagined_offsets) = reference_tier(imagined, target, locator, Some(&real_keys));
+    let mut out = Guidance::empty(size);
+    let mut winners = vec![(u32::MAX, 0u32); n];
+    for i in 0..n {
+        let (zmin, key, offsets, slot_base, from_imagined) = if !real.is_empty() && real_keys[i] != 0 {
+            (real_z[i], real_keys[i], &real_offsets, 0, false)
+        } else if !imagined.is_empty() && imagined_keys[i] != 0 {
+            (imagined_z[i], imagined_keys[i], &imagined_offsets, real.len(), true)
+        } else {
+            continue;
+        };
+        out.depth_m[i] = zmin as f32;
+        out.semantic[i] = key_class(key);
+        out.valid[i] = true;
+        out.imagined[i] = from_imagined;
+        let point = key_point(key);
+        let cloud = offsets.partition_point(|&o| o <= point) - 1;
+        winners[i] = ((slot_base + cloud) as u32, (point - offsets[cloud]) as u32);
+    }
+    let all: Vec<&PointCloud> = real.iter().chain(imagined).copied().collect();
+    if let Some(first) = all.first() {
+        for (c, ch) in first.channels().iter().enumerate() {
+            let sources: Vec<&ChannelData> = all.iter().map(|cloud| &cloud.channels()[c].data).collect();
+            let mut data = ch.data.zeros_like(0);
+            data.fill_winners(&sources, &winners, ch.components);
+            out.channels.push(Channel::new(ch.name.clone(), ch.components, data));
+        }
+    }
+    out
+}
+
+/// A random furnished room, camera poses inside it, and frames with some invalid depth and void pixels.
+fn random_scene(rng: &mut Rng, size: PanoSize, frames: usize) -> (Vec<PanoFrame>, PanoPose) {
+    let lo = Point3::new(rng.uniform(-4.0, -2.0), rng.uniform(-4.0, -2.0), 0.0);
+    let hi = Point3::new(rng.uniform(2.0, 4.0), rng.uniform(2.0, 4.0), rng.uniform(2.4, 3.2));
+    let mut room = BoxRoom::new(lo, hi);
+    for class in 3..3 + rng.below(4) as u8 {
+        let (x, y) = (rng.uniform(lo.x, hi.x - 0.5), rng.uniform(lo.y, hi.y - 0.5));
+        let top = rng.uniform(0.3, hi.z);
+        room.blocks.push(Block { min: Point3::new(x, y, 0.0), max: Point3::new(x + 0.5, y + 0.4, top), class });
+    }
+    let pose = |rng: &mut Rng| loop {
+        let p = Point3::new(rng.uniform(lo.x, hi.x), rng.uniform(lo.y, hi.y), rng.uniform(0.2, hi.z - 0.2));
+        if room.is_free(&p) {
+            return PanoPose::new(p, rng.uniform(-4.0, 4.0)).expect("finite pose");
+        }
+    };
+    let target = pose(rng);
+    let frames = (0..frames)
+        .map(|_| {
+            let f = room.render(size, pose(rng)).expect("render");
+            let (mut depth, mut semantic) = (f.depth_m().to_vec(), f.semantic().to_vec());
+            // No-return and void pixels, and ranges right at the 10 m / 10.1 m limits.
+            let specials = [0.0, -1.0, f32::NAN, f32::INFINITY, 10.0, 10.05, 9.999_999];
+            for _ in 0..size.pixels() / 50 {
+                let i = rng.below(depth.len());
+                depth[i] = specials[rng.below(specials.len())];
+                let j = rng.below(semantic.len());
+                semantic[j] = 0;
+            }
+            let mut frame = PanoFrame::new(size, *f.pose(), depth, semantic).expect("frame");
+            for ch in f.channels() {
+                frame = frame.with_channel(ch.clone()).expect("channel");
+            }
+            frame
+        })
+        .collect();
+    (frames, target)
+}
+
+/// Points exactly on the target's pixel borders, straight above and below it, at its centre and in its
+/// column-0 wrap, where a guess is most often wrong or the fast path hands over to the scalar loops.
+fn border_cloud(target: &PanoPose, size: PanoSize, channels: &[Channel]) -> PointCloud {
+    let world_from_pano = target.world_from_pano();
+    let (w, h) = (size.width(), size.height());
+    let mut points = Vec::new();
+    for k in 0..=w {
+        let theta = 2.0 * std::f64::consts::PI * k as f64 / w as f64 - std::f64::consts::PI;
+        for z in [-1.5, 0.0, 0.7] {
+            points.push(world_from_pano * Point3::new(2.0 * theta.sin(), 2.0 * theta.cos(), z));
+        }
+    }
+    for k in 0..=h {
+        let eps = std::f64::consts::PI * k as f64 / h as f64;
+        points.push(world_from_pano * Point3::new(0.0, 3.0 * eps.sin(), 3.0 * eps.cos()));
+    }
+    for q in
+        [[0.0, 0.0, 2.0], [0.0, 0.0, -2.0], [-0.0, -0.0, 1.0], [0.0, 0.0, 0.0], [0.0, -3.0, 0.0], [1e-300, -3.0, 0.0]]
+    {
+        points.push(world_from_pano * Point3::new(q[0], q[1], q[2]));
+    }
+    let classes = (0..points.len()).map(|i| (i % 40) as u8).collect();
+    let mut cloud = PointCloud::from_points(points, classes).expect("finite");
+    for ch in channels {
+        let data = ch.data.zeros_like(cloud.len() * ch.components);
+        cloud = cloud.with_channel(Channel::new(ch.name.clone(), ch.components, data)).expect("channel");
+    }
+    cloud
+}
+
+#[test]
+fn fast_paths_equal_the_scalar_reference_bit_for_bit() {
+    let mut rng = Rng(0x5A11_0003);
+    for (height, scenes) in [(256usize, 4), (512, 2)] {
+        let size = PanoSize::new(height).expect("size");
+        let locator = PixelLocator::new(size);
+        for scene in 0..scenes {
+            let (frames, target) = random_scene(&mut rng, size, 3);
+            let mut clouds = Vec::new();
+            for frame in &frames {
+                let reference = reference_unproject(frame);
+                for threads in [Threads::Single, Threads::Rayon] {
+                    assert_eq!(frame.unproject(threads), reference, "unproject {height}, scene {scene}, {threads:?}");
+                }
+                clouds.push(reference);
+            }
+            clouds.push(border_cloud(&target, size, frames[0].channels()));
+            // Real frames 0 and 3 (the border points), imagined frames 1 and 2 (scene 0: all real).
+            let (real, imagined): (Vec<&PointCloud>, Vec<&PointCloud>) = if scene == 0 {
+                (clouds.iter().collect(), Vec::new())
+            } else {
+                (vec![&clouds[0], &clouds[3]], vec![&clouds[1], &clouds[2]])
+            };
+            let expected = reference_splat(&real, &imagined, &target, &locator);
+            let filled = expected.valid().iter().filter(|&&v| v).count();
+            assert!(filled > size.pixels() / 10, "scene too empty: {filled} pixels");
+            let mut splatter = Splatter::with_locator(locator.clone());
+            for threads in [Threads::Single, Threads::Rayon] {
+                let got = splatter.splat(&real, &imagined, &target, threads).expect("splat");
+                assert!(got == expected, "splat {height}, scene {scene}, {threads:?}");
+            }
+            // pulp's baseline fallback runs the same code without AVX: the same bits.
+            splatter.arch = pulp::Arch::Scalar;
+            let got = splatter.splat(&real, &imagined, &target, Threads::Single).expect("splat");
+            assert!(got == expected, "scalar-arch splat {height}, scene {scene}");
+        }
+    }
+}
