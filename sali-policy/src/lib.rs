@@ -20,6 +20,7 @@ pub mod config;
 pub mod cross;
 pub mod error;
 pub mod fusion;
+pub mod kernel;
 pub mod language;
 pub mod model;
 pub mod nn;

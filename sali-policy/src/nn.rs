@@ -3,20 +3,26 @@
 //! Reference: `map_nav_src/models/vilmodel.py` (cshizhe/VLN-DUET @ 93e8b23), classes `BertSelfAttention`,
 //! `BertSelfOutput`, `BertOutAttention`, `ClsPrediction`.
 
-use candle_core::{CpuStorage, CustomOp1, D, Layout, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp1, D, DType, Layout, Shape, Tensor};
 
-use crate::error::Result;
+use crate::error::{Result, input_err};
+use crate::kernel;
 use crate::weights::{Init, Vb};
 
-/// Up to this many rows, `(W x^T)^T` is about twice as fast as `x W^T` in candle's CPU gemm (the
-/// global branch has ~8 tokens); above it the plain product wins or ties.
-const SMALL_ROWS: usize = 12;
-
 /// `y = x W^T + b` with PyTorch's `[out, in]` weight layout.
+///
+/// f32 weights on the CPU are repacked once at load for [`kernel::PackedLinear`] (the dense copy is
+/// dropped); other devices and dtypes keep the tensor and use candle's matmul.
 #[derive(Debug, Clone)]
 pub struct Linear {
-    weight: Tensor,
+    weight: LinearWeight,
     bias: Tensor,
+}
+
+#[derive(Debug, Clone)]
+enum LinearWeight {
+    Dense(Tensor),
+    Packed(kernel::PackedLinear),
 }
 
 impl Linear {
@@ -24,12 +30,22 @@ impl Linear {
     pub fn load(vb: Vb, in_dim: usize, out_dim: usize) -> Result<Self> {
         let weight = vb.get(&[out_dim, in_dim], "weight", Init::Normal)?;
         let bias = vb.get(&[out_dim], "bias", Init::Zeros)?;
-        Ok(Self { weight, bias })
+        Self::from_parts(weight, bias)
     }
 
-    /// Build from tensors already sliced (the pano encoder's packed `in_proj_weight`).
-    pub fn from_parts(weight: Tensor, bias: Tensor) -> Self {
-        Self { weight, bias }
+    /// Build from `weight [out, in]` and `bias [out]` already sliced (the pano encoder's packed
+    /// `in_proj_weight`).
+    pub fn from_parts(weight: Tensor, bias: Tensor) -> Result<Self> {
+        let packable = [&weight, &bias].iter().all(|t| t.dtype() == DType::F32 && t.device().is_cpu());
+        let weight = if packable {
+            let in_dim = weight.dim(1)?;
+            let w = weight.flatten_all()?.to_vec1::<f32>()?;
+            let b = bias.to_vec1::<f32>()?;
+            LinearWeight::Packed(kernel::PackedLinear::new(&w, &b, in_dim))
+        } else {
+            LinearWeight::Dense(weight)
+        };
+        Ok(Self { weight, bias })
     }
 
     /// Apply to `[.., in]`.
@@ -38,16 +54,26 @@ impl Linear {
         let in_dim = dims.last().copied().unwrap_or(0);
         let rows = x.elem_count().checked_div(in_dim).unwrap_or(0);
         let mut out_dims = dims.to_vec();
-        if let Some(last) = out_dims.last_mut() {
-            *last = self.weight.dim(0)?;
-        }
         let x2 = x.contiguous()?.reshape((rows, in_dim))?;
-        let y = if rows > 0 && rows <= SMALL_ROWS {
-            self.weight.matmul(&x2.t()?)?.t()?
-        } else {
-            x2.matmul(&self.weight.t()?)?
+        let y = match &self.weight {
+            LinearWeight::Packed(op) if x.dtype() == DType::F32 && x.device().is_cpu() => {
+                if let Some(last) = out_dims.last_mut() {
+                    *last = op.out_dim();
+                }
+                x2.apply_op1_no_bwd(op)?
+            }
+            LinearWeight::Packed(_) => {
+                let found = format!("{:?} on {:?}", x.dtype(), x.device().location());
+                return Err(input_err("Linear input", format!("f32 CPU weights applied to {found}")));
+            }
+            LinearWeight::Dense(weight) => {
+                if let Some(last) = out_dims.last_mut() {
+                    *last = weight.dim(0)?;
+                }
+                x2.matmul(&weight.t()?)?.broadcast_add(&self.bias)?
+            }
         };
-        Ok(y.broadcast_add(&self.bias)?.reshape(out_dims)?)
+        Ok(y.reshape(out_dims)?)
     }
 }
 
@@ -251,7 +277,7 @@ impl ClsPrediction {
 /// BERT's additive mask `(1 - m) * -10000` as `[B, 1, 1, L]` from a `[B, L]` u8/f32 mask.
 pub fn extend_neg_masks(masks: &Tensor) -> Result<Tensor> {
     let (b, l) = masks.dims2()?;
-    let m = masks.to_dtype(candle_core::DType::F32)?;
+    let m = masks.to_dtype(DType::F32)?;
     // (1 - m) * -10000 == m * 10000 - 10000 exactly for m in {0, 1}.
     Ok(m.affine(10000.0, -10000.0)?.reshape((b, 1, 1, l))?)
 }
@@ -262,7 +288,7 @@ pub fn extend_neg_masks(masks: &Tensor) -> Result<Tensor> {
 /// Abramowitz-Stegun 7.1.26 erf (|error| <= 1.5e-7), about 5x faster and far inside the parity
 /// tolerances (the tanh form is off by 1e-4).
 pub fn gelu(x: &Tensor) -> Result<Tensor> {
-    if x.dtype() == candle_core::DType::F32 && x.device().is_cpu() {
+    if x.dtype() == DType::F32 && x.device().is_cpu() {
         Ok(x.contiguous()?.apply_op1_no_bwd(&GeluErfF32)?)
     } else {
         Ok(x.gelu_erf()?)
@@ -320,7 +346,7 @@ mod tests {
         let dev = Device::Cpu;
         let w = Tensor::from_vec((0..12).map(|i| i as f32 * 0.25 - 1.0).collect::<Vec<_>>(), (3, 4), &dev).expect("w");
         let b = Tensor::new(&[0.5f32, -1.0, 2.0], &dev).expect("b");
-        let lin = Linear::from_parts(w, b);
+        let lin = Linear::from_parts(w, b).expect("linear");
         let x =
             Tensor::from_vec((0..80).map(|i| (i % 7) as f32 - 3.0).collect::<Vec<_>>(), (1, 20, 4), &dev).expect("x");
         let big = lin.forward(&x).and_then(|t| Ok(t.to_vec3::<f32>()?)).expect("20 rows");

@@ -57,8 +57,7 @@ impl PanoLayer {
         // Packed [3D, D]: rows Wq, Wk, Wv.
         let w = att.get(&[3 * d, d], "in_proj_weight", Init::Normal)?;
         let b = att.get(&[3 * d], "in_proj_bias", Init::Zeros)?;
-        let part =
-            |i: usize| -> Result<Linear> { Ok(Linear::from_parts(w.narrow(0, i * d, d)?, b.narrow(0, i * d, d)?)) };
+        let part = |i: usize| -> Result<Linear> { Linear::from_parts(w.narrow(0, i * d, d)?, b.narrow(0, i * d, d)?) };
         let eps = cfg.pano_layer_norm_eps;
         Ok(Self {
             q: part(0)?,
