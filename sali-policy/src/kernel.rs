@@ -153,9 +153,11 @@ impl WithSimd for PanelTask<'_> {
             let k1 = (k0 + K_BLOCK).min(in_dim);
             let block = Block { k0, k1, first: k0 == 0, panel: &panel[k0 * PANEL..k1 * PANEL] };
             for col0 in (0..PANEL).step_by(tile_cols) {
+                // Equal tiles (20 rows = 4 x 5, not 6 + 6 + 6 + 2): a short tile wastes its loads.
+                let n_tiles = rows.div_ceil(tile_rows);
                 let mut m0 = 0;
-                while m0 < rows {
-                    let r = tile_rows.min(rows - m0);
+                for t in 0..n_tiles {
+                    let r = (rows - m0) / (n_tiles - t);
                     let x_tile = &x[m0 * in_dim..(m0 + r) * in_dim];
                     let out_tile = &mut out[m0 * PANEL..(m0 + r) * PANEL];
                     match r {

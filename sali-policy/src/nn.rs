@@ -80,27 +80,80 @@ impl Linear {
 /// LayerNorm over the last dim with biased variance, computed in two passes.
 ///
 /// candle's fused CPU kernel uses `E[x^2] - E[x]^2`, which loses precision against PyTorch; two passes
-/// keep the port within 1e-6 of DUET.
+/// keep the port within 1e-6 of DUET. On the CPU in f32 the whole norm is one pass over memory
+/// ([`LayerNormF32`]) instead of ten candle ops, each with its own allocation and thread hand-off.
 #[derive(Debug, Clone)]
 pub struct LayerNorm {
     weight: Tensor,
     bias: Tensor,
     eps: f64,
+    fused: Option<LayerNormF32>,
 }
 
 impl LayerNorm {
     /// Load `weight [dim]` and `bias [dim]`.
     pub fn load(vb: Vb, dim: usize, eps: f64) -> Result<Self> {
-        Ok(Self { weight: vb.get(&[dim], "weight", Init::Ones)?, bias: vb.get(&[dim], "bias", Init::Zeros)?, eps })
+        let weight = vb.get(&[dim], "weight", Init::Ones)?;
+        let bias = vb.get(&[dim], "bias", Init::Zeros)?;
+        let fused = if [&weight, &bias].iter().all(|t| t.dtype() == DType::F32 && t.device().is_cpu()) {
+            Some(LayerNormF32 { weight: weight.to_vec1::<f32>()?.into(), bias: bias.to_vec1::<f32>()?.into(), eps })
+        } else {
+            None
+        };
+        Ok(Self { weight, bias, eps, fused })
     }
 
     /// Normalise `[.., dim]`.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        if let Some(op) = &self.fused
+            && x.dtype() == DType::F32
+            && x.device().is_cpu()
+        {
+            return Ok(x.contiguous()?.apply_op1_no_bwd(op)?);
+        }
         let mean = x.mean_keepdim(D::Minus1)?;
         let centered = x.broadcast_sub(&mean)?;
         let var = centered.sqr()?.mean_keepdim(D::Minus1)?;
         let inv_std = (var + self.eps)?.sqrt()?.recip()?;
         Ok(centered.broadcast_mul(&inv_std)?.broadcast_mul(&self.weight)?.broadcast_add(&self.bias)?)
+    }
+}
+
+/// Two-pass f32 LayerNorm of contiguous rows, sums in f64 (a candle custom op).
+#[derive(Debug, Clone)]
+pub struct LayerNormF32 {
+    weight: std::sync::Arc<[f32]>,
+    bias: std::sync::Arc<[f32]>,
+    eps: f64,
+}
+
+impl CustomOp1 for LayerNormF32 {
+    fn name(&self) -> &'static str {
+        "layer-norm-f32"
+    }
+
+    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
+        let CpuStorage::F32(data) = storage else { candle_core::bail!("layer-norm-f32: not an f32 tensor") };
+        let Some((start, end)) = layout.contiguous_offsets() else {
+            candle_core::bail!("layer-norm-f32: non-contiguous input")
+        };
+        let dim = self.weight.len();
+        if layout.shape().dims().last() != Some(&dim) {
+            candle_core::bail!("layer-norm-f32: input {:?}, weight [{dim}]", layout.shape().dims())
+        }
+        let mut out = Vec::with_capacity(end - start);
+        for row in data[start..end].chunks_exact(dim.max(1)) {
+            let n = row.len() as f64;
+            let mean = row.iter().map(|&v| f64::from(v)).sum::<f64>() / n;
+            let var = row.iter().map(|&v| (f64::from(v) - mean).powi(2)).sum::<f64>() / n;
+            let inv_std = 1.0 / (var + self.eps).sqrt();
+            out.extend(
+                row.iter()
+                    .zip(self.weight.iter().zip(self.bias.iter()))
+                    .map(|(&v, (&w, &b))| ((f64::from(v) - mean) * inv_std) as f32 * w + b),
+            );
+        }
+        Ok((CpuStorage::F32(out), layout.shape().clone()))
     }
 }
 
