@@ -6,7 +6,7 @@ use rayon::prelude::*;
 
 use crate::Threads;
 use crate::error::{ProjectorError, Result};
-use crate::geometry::{PanoPose, PanoSize, is_valid_range};
+use crate::geometry::{DEPTH_SCALE_M, PanoPose, PanoSize};
 
 /// Name of the RGB channel (`U8`, 3 components) that readers and the guidance writer use.
 pub const RGB: &str = "rgb";
@@ -75,6 +75,19 @@ impl ChannelData {
         }
     }
 
+    /// Appends elements `start..start + len` (each `components` values wide) of `src` (same variant) to `self`.
+    pub(crate) fn extend_range(&mut self, src: &Self, start: usize, len: usize, components: usize) {
+        let range = start * components..(start + len) * components;
+        match (self, src) {
+            (Self::U8(d), Self::U8(s)) => d.extend_from_slice(&s[range]),
+            (Self::U16(d), Self::U16(s)) => d.extend_from_slice(&s[range]),
+            (Self::U32(d), Self::U32(s)) => d.extend_from_slice(&s[range]),
+            (Self::F32(d), Self::F32(s)) => d.extend_from_slice(&s[range]),
+            // Layouts are checked before any gather, so variants always agree here.
+            _ => {}
+        }
+    }
+
     /// Empties the buffer, keeping its allocation.
     pub(crate) fn clear(&mut self) {
         match self {
@@ -89,19 +102,32 @@ impl ChannelData {
     /// `winners[i] = (slot, local)`, or zeros for `slot = u32::MAX`. Keeps the allocation.
     pub(crate) fn fill_winners(&mut self, sources: &[&Self], winners: &[(u32, u32)], components: usize) {
         fn fill<T: Copy + Default>(dst: &mut Vec<T>, srcs: &[&[T]], winners: &[(u32, u32)], components: usize) {
-            dst.clear();
+            // Every element is written below, so only a size change costs a fill.
             dst.resize(winners.len() * components, T::default());
-            for (i, &(slot, local)) in winners.iter().enumerate() {
-                if let Some(src) = srcs.get(slot as usize) {
-                    let (d, s) = (i * components, local as usize * components);
-                    // Fixed-size copies for the common widths (see `extend_gather`).
-                    match components {
-                        1 => dst[d] = src[s],
-                        3 => {
-                            let [a, b, c] = [src[s], src[s + 1], src[s + 2]];
-                            dst[d..d + 3].copy_from_slice(&[a, b, c]);
+            // Fixed-size copies for the common widths (see `extend_gather`); empty pixels get zeros.
+            match components {
+                1 => {
+                    for (d, &(slot, local)) in dst.iter_mut().zip(winners) {
+                        *d = srcs.get(slot as usize).and_then(|s| s.get(local as usize)).copied().unwrap_or_default();
+                    }
+                }
+                3 => {
+                    for (d, &(slot, local)) in dst.chunks_exact_mut(3).zip(winners) {
+                        let s = 3 * local as usize;
+                        let value = match srcs.get(slot as usize).and_then(|src| src.get(s..s + 3)) {
+                            Some(&[a, b, c]) => [a, b, c],
+                            _ => [T::default(); 3],
+                        };
+                        d.copy_from_slice(&value);
+                    }
+                }
+                _ => {
+                    for (d, &(slot, local)) in dst.chunks_exact_mut(components).zip(winners) {
+                        let s = local as usize * components;
+                        match srcs.get(slot as usize).and_then(|src| src.get(s..s + components)) {
+                            Some(values) => d.copy_from_slice(values),
+                            None => d.fill(T::default()),
                         }
-                        _ => dst[d..d + components].copy_from_slice(&src[s..s + components]),
                     }
                 }
             }
@@ -264,6 +290,11 @@ impl PanoFrame {
     /// [`Self::unproject`] into an existing cloud, reusing its buffers (fresh pages cost about as much as the
     /// projection itself).
     pub fn unproject_into(&self, threads: Threads, cloud: &mut PointCloud) {
+        self.unproject_with(threads, cloud, pulp::Arch::new());
+    }
+
+    /// [`Self::unproject_into`] on a given instruction set (tests force pulp's scalar fallback).
+    pub(crate) fn unproject_with(&self, threads: Threads, cloud: &mut PointCloud, arch: pulp::Arch) {
         let (w, h) = (self.size.width(), self.size.height());
         // Per-column world-frame horizontal direction (cos, sin of φ(u) − ψ) and per-row (sin ε, cos ε):
         // p_world = t + r·(sin ε·cos(φ−ψ), sin ε·sin(φ−ψ), cos ε) = t + R_z(−ψ)·p_pano.
@@ -275,24 +306,6 @@ impl PanoFrame {
                 [cos_psi * c + sin_psi * s, -sin_psi * c + cos_psi * s]
             })
             .collect();
-        let t = self.pose.position;
-        // One row's valid points and their source pixel indices (for the class and channel gather).
-        let row_points = |v: usize, points: &mut Vec<Point3<f64>>, pixels: &mut Vec<u32>| {
-            let eps = self.size.row_polar(v);
-            let (sin_eps, cos_eps) = (eps.sin(), eps.cos());
-            let base = v * w;
-            let depth = &self.depth_m[base..base + w];
-            let semantic = &self.semantic[base..base + w];
-            for (u, ((col, &d), &class)) in columns.iter().zip(depth).zip(semantic).enumerate() {
-                let r = f64::from(d);
-                if !is_valid_range(r) || class == 0 {
-                    continue;
-                }
-                let horizontal = r * sin_eps;
-                points.push(Point3::new(t.x + horizontal * col[0], t.y + horizontal * col[1], t.z + r * cos_eps));
-                pixels.push((base + u) as u32);
-            }
-        };
         cloud.points_in_world.clear();
         cloud.semantic.clear();
         if cloud.layout() == self.layout() {
@@ -304,36 +317,125 @@ impl PanoFrame {
                 .map(|c| Channel::new(c.name.clone(), c.components, c.data.zeros_like(0)))
                 .collect();
         }
-        let append = |cloud: &mut PointCloud, pixels: &[u32]| {
-            cloud.semantic.extend(pixels.iter().map(|&i| self.semantic[i as usize]));
-            for (dst, src) in cloud.channels.iter_mut().zip(&self.channels) {
-                dst.data.extend_gather(&src.data, pixels, src.components);
-            }
-        };
         match threads {
-            Threads::Single => {
-                let mut pixels = Vec::with_capacity(w);
-                for v in 0..h {
-                    pixels.clear();
-                    row_points(v, &mut cloud.points_in_world, &mut pixels);
-                    append(cloud, &pixels);
-                }
-            }
+            Threads::Single => arch.dispatch(UnprojectRows { frame: self, columns: &columns, cloud }),
             Threads::Rayon => {
-                let rows: Vec<(Vec<Point3<f64>>, Vec<u32>)> = (0..h)
+                let rows: Vec<RowPoints> = (0..h)
                     .into_par_iter()
                     .map(|v| {
-                        let (mut points, mut pixels) = (Vec::with_capacity(w), Vec::with_capacity(w));
-                        row_points(v, &mut points, &mut pixels);
-                        (points, pixels)
+                        let mut row = RowPoints::default();
+                        arch.dispatch(UnprojectRow { frame: self, columns: &columns, v, row: &mut row });
+                        row
                     })
                     .collect();
-                for (points, pixels) in rows {
-                    cloud.points_in_world.extend_from_slice(&points);
-                    append(cloud, &pixels);
+                for (v, row) in rows.iter().enumerate() {
+                    cloud.points_in_world.extend_from_slice(&row.points);
+                    self.append_attributes(cloud, v, row);
                 }
             }
         }
+    }
+
+    /// Appends row `v`'s classes and channels for the points of `row` (a plain copy when every pixel is valid).
+    fn append_attributes(&self, cloud: &mut PointCloud, v: usize, row: &RowPoints) {
+        let w = self.size.width();
+        if row.all_valid {
+            cloud.semantic.extend_from_slice(&self.semantic[v * w..(v + 1) * w]);
+            for (dst, src) in cloud.channels.iter_mut().zip(&self.channels) {
+                dst.data.extend_range(&src.data, v * w, w, src.components);
+            }
+        } else {
+            cloud.semantic.extend(row.pixels.iter().map(|&i| self.semantic[i as usize]));
+            for (dst, src) in cloud.channels.iter_mut().zip(&self.channels) {
+                dst.data.extend_gather(&src.data, &row.pixels, src.components);
+            }
+        }
+    }
+}
+
+/// One row's unprojection: every pixel's point (computed branch-free, so it vectorises), then the valid ones.
+#[derive(Debug, Default)]
+struct RowPoints {
+    /// Every pixel's point, valid or not (scratch).
+    all: Vec<Point3<f64>>,
+    /// Whether each pixel is a valid, non-void return (scratch).
+    valid: Vec<bool>,
+    /// The row's valid points, in column order.
+    points: Vec<Point3<f64>>,
+    /// Their pixel indices; left empty when every pixel of the row is valid.
+    pixels: Vec<u32>,
+    all_valid: bool,
+}
+
+/// Unprojects row `v` into `row` (clearing its `points` and `pixels` first).
+#[inline(always)]
+fn unproject_row(frame: &PanoFrame, columns: &[[f64; 2]], v: usize, row: &mut RowPoints) {
+    let w = frame.size.width();
+    let eps = frame.size.row_polar(v);
+    let (sin_eps, cos_eps) = (eps.sin(), eps.cos());
+    let t = frame.pose.position;
+    let base = v * w;
+    let (depth, semantic, columns) = (&frame.depth_m[base..base + w], &frame.semantic[base..base + w], &columns[..w]);
+    row.all.resize(w, Point3::origin());
+    row.valid.resize(w, false);
+    let (all, valid) = (&mut row.all[..w], &mut row.valid[..w]);
+    for u in 0..w {
+        let r = f64::from(depth[u]);
+        let horizontal = r * sin_eps;
+        let col = columns[u];
+        all[u] = Point3::new(t.x + horizontal * col[0], t.y + horizontal * col[1], t.z + r * cos_eps);
+        // `is_valid_range(r)` and not void.
+        valid[u] = (r > 0.0) & (r < DEPTH_SCALE_M) & (semantic[u] != 0);
+    }
+    row.points.clear();
+    row.pixels.clear();
+    row.all_valid = valid.iter().all(|&ok| ok);
+    if row.all_valid {
+        row.points.extend_from_slice(all);
+    } else {
+        for (u, (p, &ok)) in all.iter().zip(valid.iter()).enumerate() {
+            if ok {
+                row.points.push(*p);
+                row.pixels.push((base + u) as u32);
+            }
+        }
+    }
+}
+
+// Dispatched kernels are `WithSimd` types (see `splat.rs`): pulp inlines `with_simd` into its target-feature
+// function, so the row loop is compiled for AVX-512 / AVX2 where the CPU has them.
+
+struct UnprojectRows<'a> {
+    frame: &'a PanoFrame,
+    columns: &'a [[f64; 2]],
+    cloud: &'a mut PointCloud,
+}
+
+impl pulp::WithSimd for UnprojectRows<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        let mut row = RowPoints::default();
+        for v in 0..self.frame.size.height() {
+            unproject_row(self.frame, self.columns, v, &mut row);
+            self.cloud.points_in_world.extend_from_slice(&row.points);
+            self.frame.append_attributes(self.cloud, v, &row);
+        }
+    }
+}
+
+struct UnprojectRow<'a> {
+    frame: &'a PanoFrame,
+    columns: &'a [[f64; 2]],
+    v: usize,
+    row: &'a mut RowPoints,
+}
+
+impl pulp::WithSimd for UnprojectRow<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        unproject_row(self.frame, self.columns, self.v, self.row)
     }
 }
 

@@ -321,6 +321,50 @@ impl PixelLocator {
 /// Points per [`PixelLocator::locate_batch`] call: its scratch arrays (≈ 50 B per point) stay in L1.
 pub(crate) const LOCATE_BATCH: usize = 256;
 
+/// Scratch of [`PixelLocator::locate_batch`] (structure of arrays, ≈ 70 B per point): made once per run of
+/// batches, since zeroing it per batch would cost as much as the work.
+#[derive(Debug, Clone)]
+pub(crate) struct LocateScratch {
+    qx: [f64; LOCATE_BATCH],
+    qy: [f64; LOCATE_BATCH],
+    cos_polar: [f64; LOCATE_BATCH],
+    column_bin: [u32; LOCATE_BATCH],
+    row_bin: [u32; LOCATE_BATCH],
+    valid: [bool; LOCATE_BATCH],
+    column: [u32; LOCATE_BATCH],
+    row: [u32; LOCATE_BATCH],
+    /// (sin, cos) of the guessed column's left and right borders, and cos of the guessed row's top and bottom.
+    left_sin: [f64; LOCATE_BATCH],
+    left_cos: [f64; LOCATE_BATCH],
+    right_sin: [f64; LOCATE_BATCH],
+    right_cos: [f64; LOCATE_BATCH],
+    top: [f64; LOCATE_BATCH],
+    bottom: [f64; LOCATE_BATCH],
+    slow: [bool; LOCATE_BATCH],
+}
+
+impl Default for LocateScratch {
+    fn default() -> Self {
+        Self {
+            qx: [0.0; LOCATE_BATCH],
+            qy: [0.0; LOCATE_BATCH],
+            cos_polar: [0.0; LOCATE_BATCH],
+            column_bin: [0; LOCATE_BATCH],
+            row_bin: [0; LOCATE_BATCH],
+            valid: [false; LOCATE_BATCH],
+            column: [0; LOCATE_BATCH],
+            row: [0; LOCATE_BATCH],
+            left_sin: [0.0; LOCATE_BATCH],
+            left_cos: [0.0; LOCATE_BATCH],
+            right_sin: [0.0; LOCATE_BATCH],
+            right_cos: [0.0; LOCATE_BATCH],
+            top: [0.0; LOCATE_BATCH],
+            bottom: [0.0; LOCATE_BATCH],
+            slow: [false; LOCATE_BATCH],
+        }
+    }
+}
+
 /// World → target pano, `q = R_z(ψ)·(p − t)`, as the splat's fast path applies it.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct PanoFromWorld {
@@ -365,6 +409,7 @@ impl PixelLocator {
         classes: &[u8],
         pixels: &mut [u32],
         ranges: &mut [f64],
+        scratch: &mut LocateScratch,
     ) {
         let n = points.len().min(LOCATE_BATCH).min(classes.len()).min(pixels.len()).min(ranges.len());
         let (points, classes) = (&points[..n], &classes[..n]);
@@ -377,12 +422,23 @@ impl PixelLocator {
         // Fixed-length views let the compiler drop the bounds checks of the table loads below.
         let (column_guess, row_guess) = (&self.column_guess[..column_bins], &self.row_guess[..row_bins]);
         let (column_pairs, row_pairs) = (&self.column_pairs[..w], &self.row_pairs[..h]);
-        let mut qx = [0.0f64; LOCATE_BATCH];
-        let mut qy = [0.0f64; LOCATE_BATCH];
-        let mut cos_polar = [0.0f64; LOCATE_BATCH];
-        let mut column_bin = [0u32; LOCATE_BATCH];
-        let mut row_bin = [0u32; LOCATE_BATCH];
-        let mut valid = [false; LOCATE_BATCH];
+        let LocateScratch {
+            qx,
+            qy,
+            cos_polar,
+            column_bin,
+            row_bin,
+            valid,
+            column,
+            row,
+            left_sin,
+            left_cos,
+            right_sin,
+            right_cos,
+            top,
+            bottom,
+            slow,
+        } = scratch;
         // Pass 1, arithmetic only: transform, range, cos ε and the two guess-table bins (as `locate`). The bin is
         // clamped in f64 and truncated with the 2^52 trick, which vectorises where a saturating cast does not; it
         // equals `locate`'s `(b as usize).min(bins − 1)` for every b ≥ 0 that is not NaN. A NaN bin only occurs
@@ -403,27 +459,35 @@ impl PixelLocator {
             // `r > 0` also rejects NaN; `locate` returns None there and the splat drops r ≥ max_range.
             valid[i] = (classes[i] != 0) & (r > 0.0) & (r < max_range);
         }
-        // Pass 2, table loads: the guesses and the two border tests per axis that confirm them.
-        let mut confirmed = [false; LOCATE_BATCH];
+        // Pass 2, table loads only (the compiler does not vectorise gathers here): the guesses and their borders.
         for i in 0..n {
-            let (x, y, c) = (qx[i], qy[i], cos_polar[i]);
             let u = (column_guess[(column_bin[i] as usize).min(column_bins - 1)] as usize).min(w - 1);
             let [s0, c0, s1, c1] = column_pairs[u];
+            let v = (row_guess[(row_bin[i] as usize).min(row_bins - 1)] as usize).min(h - 1);
+            column[i] = u as u32;
+            row[i] = v as u32;
+            (left_sin[i], left_cos[i], right_sin[i], right_cos[i]) = (s0, c0, s1, c1);
+            [top[i], bottom[i]] = row_pairs[v];
+        }
+        // Pass 3, arithmetic again (vectorised): the two border tests per axis that confirm the guesses.
+        let (w32, h32) = (w as u32, h as u32);
+        for i in 0..n {
+            let (x, y, c) = (qx[i], qy[i], cos_polar[i]);
+            let (u, v) = (column[i], row[i]);
+            let (s0, c0, s1, c1) = (left_sin[i], left_cos[i], right_sin[i], right_cos[i]);
             // As `column`: at or after border u, and not at or after border u + 1; (0, 0) takes the slow path.
             let column_ok =
                 ((u == 0) | (x * c0 - y * s0 >= 0.0)) & !(x * c1 - y * s1 >= 0.0) & !((x == 0.0) & (y == 0.0));
-            let v = (row_guess[(row_bin[i] as usize).min(row_bins - 1)] as usize).min(h - 1);
-            let [top, bottom] = row_pairs[v];
-            let row_ok = ((v == 0) | !(c > top)) & ((v + 1 >= h) | !(c <= bottom));
-            pixels[i] = (v * w + u) as u32;
-            confirmed[i] = column_ok & row_ok;
+            // As `row`: not above border v, and not at or below border v + 1.
+            let row_ok = ((v == 0) | !(c > top[i])) & ((v + 1 >= h32) | !(c <= bottom[i]));
+            slow[i] = valid[i] & !(column_ok & row_ok);
+            pixels[i] = if valid[i] { v * w32 + u } else { none };
         }
-        // Pass 3: finish the unconfirmed guesses with the scalar loops, and mark the points that cannot write.
+        // Pass 4: finish the unconfirmed guesses (about 1 point in 30) with the scalar loops.
         for i in 0..n {
-            if valid[i] & !confirmed[i] {
+            if slow[i] {
                 pixels[i] = (self.row(cos_polar[i]) * w + self.column(qx[i], qy[i])) as u32;
             }
-            pixels[i] = if valid[i] { pixels[i] } else { none };
         }
     }
 }

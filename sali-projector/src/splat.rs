@@ -8,7 +8,9 @@ use rayon::prelude::*;
 use crate::Threads;
 use crate::cloud::{Channel, PanoFrame, PointCloud, RGB};
 use crate::error::{ProjectorError, Result};
-use crate::geometry::{DEPTH_SCALE_M, LOCATE_BATCH, PanoFromWorld, PanoPose, PanoSize, PixelLocator, Z_TOLERANCE_M};
+use crate::geometry::{
+    DEPTH_SCALE_M, LOCATE_BATCH, LocateScratch, PanoFromWorld, PanoPose, PanoSize, PixelLocator, Z_TOLERANCE_M,
+};
 
 /// Most points one splat tier can hold: the winner key keeps a 25-bit point index (64 frames of 512×1024).
 pub const MAX_POINTS_PER_TIER: usize = 1 << 25;
@@ -189,31 +191,21 @@ impl Splatter {
         let size = locator.size();
         let n = size.pixels();
         out.size = size;
-        for buf in [&mut out.valid, &mut out.imagined] {
-            buf.clear();
-            buf.resize(n, false);
-        }
-        out.depth_m.clear();
+        // Every element is written by the merge, so only a size change costs a fill.
+        out.valid.resize(n, false);
+        out.imagined.resize(n, false);
         out.depth_m.resize(n, 0.0);
-        out.semantic.clear();
         out.semantic.resize(n, 0);
-        winners.clear();
         winners.resize(n, (u32::MAX, 0));
-        for (i, winner) in winners.iter_mut().enumerate() {
-            let (tier, slot_base, from_imagined) = match (real_z.key(i), imagined_z.key(i)) {
-                (k, _) if k != 0 => (&*real_z, 0, false),
-                (_, k) if k != 0 => (&*imagined_z, real.len(), true),
-                _ => continue,
-            };
-            let key = tier.key(i);
-            out.depth_m[i] = tier.zmin_m(i) as f32;
-            out.semantic[i] = key_class(key);
-            out.valid[i] = true;
-            out.imagined[i] = from_imagined;
-            let point = key_point(key);
-            let cloud = tier.offsets.partition_point(|&o| o <= point) - 1;
-            *winner = ((slot_base + cloud) as u32, (point - tier.offsets[cloud]) as u32);
-        }
+        arch.dispatch(Merge {
+            real: real_z.view(n, 0),
+            imagined: imagined_z.view(n, real.len() as u32),
+            depth_m: &mut out.depth_m[..n],
+            semantic: &mut out.semantic[..n],
+            valid: &mut out.valid[..n],
+            imagined_out: &mut out.imagined[..n],
+            winners: &mut winners[..n],
+        });
         let layout = all.first().map(|c| c.layout()).unwrap_or_default();
         let out_layout = out.channels.iter().map(Channel::layout).collect::<Vec<_>>().join(",");
         if layout != out_layout {
@@ -261,10 +253,12 @@ fn winner_key(class: u8, range_m: f64, point: usize) -> u64 {
     (u64::from(class) << 56) | (inverted_range << 25) | inverted_point
 }
 
+#[inline(always)]
 fn key_class(key: u64) -> u8 {
     (key >> 56) as u8
 }
 
+#[inline(always)]
 fn key_point(key: u64) -> usize {
     MAX_POINTS_PER_TIER - 1 - (key & (MAX_POINTS_PER_TIER as u64 - 1)) as usize
 }
@@ -280,17 +274,14 @@ struct ZBuffer {
     ranges: Vec<f64>,
     /// Start of each cloud in the tier's point index.
     offsets: Vec<usize>,
-    /// False when the tier has no clouds (its buffers are then not reset).
-    active: bool,
+    /// True when `keys` may hold points (an inactive tier resets them once).
+    dirty: bool,
 }
 
 impl ZBuffer {
-    fn key(&self, pixel: usize) -> u64 {
-        if self.active { self.keys[pixel] } else { 0 }
-    }
-
-    fn zmin_m(&self, pixel: usize) -> f64 {
-        f64::from_bits(self.zmin_bits[pixel])
+    /// The first `n` pixels' keys and zmin, and where the tier's points sit in the guidance's cloud slots.
+    fn view(&self, n: usize, slot_base: u32) -> TierView<'_> {
+        TierView { keys: &self.keys[..n], zmin_bits: &self.zmin_bits[..n], offsets: &self.offsets, slot_base }
     }
 
     fn build(
@@ -302,11 +293,20 @@ impl ZBuffer {
         threads: Threads,
         arch: pulp::Arch,
     ) {
-        self.active = !clouds.is_empty();
-        if !self.active {
+        let n = locator.size().pixels();
+        if clouds.is_empty() {
+            // An empty tier reads as all-empty keys: reset once, then keep (the merge reads it without a branch).
+            if self.dirty || self.keys.len() != n + 1 {
+                self.keys.clear();
+                self.keys.resize(n + 1, 0);
+                self.zmin_bits.clear();
+                self.zmin_bits.resize(n + 1, DEPTH_SCALE_M.to_bits());
+                self.offsets.clear();
+                self.dirty = false;
+            }
             return;
         }
-        let n = locator.size().pixels();
+        self.dirty = true;
         let spare = n as u32;
         self.offsets.clear();
         let mut total = 0;
@@ -453,6 +453,62 @@ fn key_pass(clouds: &[&PointCloud], offsets: &[usize], pixels: &[u32], ranges: &
     }
 }
 
+/// A built tier, as the merge reads it.
+struct TierView<'a> {
+    keys: &'a [u64],
+    zmin_bits: &'a [u64],
+    /// Start of each cloud in the tier's point index.
+    offsets: &'a [usize],
+    /// Slot of the tier's first cloud among all clouds (real first, then imagined).
+    slot_base: u32,
+}
+
+impl TierView<'_> {
+    /// (cloud slot, index within the cloud) of the tier's point `point`; clouds are few, so a count beats a search.
+    #[inline(always)]
+    fn locate_point(&self, point: usize) -> (u32, u32) {
+        let cloud = self.offsets.iter().skip(1).filter(|&&o| o <= point).count();
+        let start = self.offsets.get(cloud).copied().unwrap_or(0);
+        (self.slot_base + cloud as u32, point.wrapping_sub(start) as u32)
+    }
+}
+
+/// The per-pixel merge of the two tiers into the guidance: a real winner first, else an imagined one.
+struct Merge<'a> {
+    real: TierView<'a>,
+    imagined: TierView<'a>,
+    depth_m: &'a mut [f32],
+    semantic: &'a mut [u8],
+    valid: &'a mut [bool],
+    imagined_out: &'a mut [bool],
+    winners: &'a mut [(u32, u32)],
+}
+
+impl pulp::WithSimd for Merge<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        let Self { real, imagined, depth_m, semantic, valid, imagined_out, winners } = self;
+        let n = depth_m.len();
+        let (rk, ik, rz, iz) = (&real.keys[..n], &imagined.keys[..n], &real.zmin_bits[..n], &imagined.zmin_bits[..n]);
+        let (semantic, valid, imagined_out, winners) =
+            (&mut semantic[..n], &mut valid[..n], &mut imagined_out[..n], &mut winners[..n]);
+        for i in 0..n {
+            let from_real = rk[i] != 0;
+            let key = if from_real { rk[i] } else { ik[i] };
+            let zmin = f64::from_bits(if from_real { rz[i] } else { iz[i] });
+            let ok = key != 0;
+            depth_m[i] = if ok { zmin as f32 } else { 0.0 };
+            semantic[i] = key_class(key);
+            valid[i] = ok;
+            imagined_out[i] = ok & !from_real;
+            let point = key_point(key);
+            let winner = if from_real { real.locate_point(point) } else { imagined.locate_point(point) };
+            winners[i] = if ok { winner } else { (u32::MAX, 0) };
+        }
+    }
+}
+
 /// `zmin[p] = min(zmin[p], range)` per point (ranges are ≥ 0 or NaN, so their bit patterns order like the values
 /// wherever it matters: NaN only reaches the spare slot).
 #[inline(always)]
@@ -488,8 +544,9 @@ impl Locate<'_> {
         let end = start + pixels.len();
         let (points, classes) = (&cloud.points_in_world()[start..end], &cloud.semantic()[start..end]);
         let batches = pixels.chunks_mut(LOCATE_BATCH).zip(ranges.chunks_mut(LOCATE_BATCH));
+        let mut scratch = LocateScratch::default();
         for ((px, rg), (ps, cs)) in batches.zip(points.chunks(LOCATE_BATCH).zip(classes.chunks(LOCATE_BATCH))) {
-            self.locator.locate_batch(&self.to_pano, self.max_range, self.spare, ps, cs, px, rg);
+            self.locator.locate_batch(&self.to_pano, self.max_range, self.spare, ps, cs, px, rg, &mut scratch);
             if let Some(blocked) = self.blocked {
                 // Imagined points only land where no real point won (the spare slot stays spare).
                 for p in px.iter_mut() {

@@ -7,7 +7,6 @@
 use nalgebra::Point3;
 
 use super::*;
-use crate::cloud::ChannelData;
 use crate::geometry::is_valid_range;
 use crate::synthetic::{Block, BoxRoom};
 
@@ -30,6 +29,14 @@ impl Rng {
     fn below(&mut self, n: usize) -> usize {
         (self.next_u64() % n as u64) as usize
     }
+}
+
+/// Clouds equal including the sign of zero in every coordinate.
+fn assert_bit_identical(got: &PointCloud, expected: &PointCloud, what: &str) {
+    assert_eq!(got, expected, "{what}");
+    let bits =
+        |c: &PointCloud| c.points_in_world().iter().flat_map(|p| [p.x, p.y, p.z].map(f64::to_bits)).collect::<Vec<_>>();
+    assert!(bits(got) == bits(expected), "{what}: signed zeros differ");
 }
 
 /// The earlier scalar unprojection (same tables, same operation order).
@@ -144,9 +151,15 @@ fn reference_splat(
     let all: Vec<&PointCloud> = real.iter().chain(imagined).copied().collect();
     if let Some(first) = all.first() {
         for (c, ch) in first.channels().iter().enumerate() {
-            let sources: Vec<&ChannelData> = all.iter().map(|cloud| &cloud.channels()[c].data).collect();
+            // One element at a time with `extend_gather`, independently of the merge's `fill_winners`.
+            let zeros = ch.data.zeros_like(ch.components);
             let mut data = ch.data.zeros_like(0);
-            data.fill_winners(&sources, &winners, ch.components);
+            for &(slot, local) in &winners {
+                match all.get(slot as usize) {
+                    Some(cloud) => data.extend_gather(&cloud.channels()[c].data, &[local], ch.components),
+                    None => data.extend_gather(&zeros, &[0], ch.components),
+                }
+            }
             out.channels.push(Channel::new(ch.name.clone(), ch.components, data));
         }
     }
@@ -174,12 +187,13 @@ fn random_scene(rng: &mut Rng, size: PanoSize, frames: usize) -> (Vec<PanoFrame>
         .map(|_| {
             let f = room.render(size, pose(rng)).expect("render");
             let (mut depth, mut semantic) = (f.depth_m().to_vec(), f.semantic().to_vec());
-            // No-return and void pixels, and ranges right at the 10 m / 10.1 m limits.
+            // No-return and void pixels, and ranges right at the 10 m / 10.1 m limits, in the upper half only, so
+            // that the rows of the lower half are complete (unprojection copies those whole).
             let specials = [0.0, -1.0, f32::NAN, f32::INFINITY, 10.0, 10.05, 9.999_999];
             for _ in 0..size.pixels() / 50 {
-                let i = rng.below(depth.len());
+                let i = rng.below(depth.len() / 2);
                 depth[i] = specials[rng.below(specials.len())];
-                let j = rng.below(semantic.len());
+                let j = rng.below(semantic.len() / 2);
                 semantic[j] = 0;
             }
             let mut frame = PanoFrame::new(size, *f.pose(), depth, semantic).expect("frame");
@@ -234,8 +248,12 @@ fn fast_paths_equal_the_scalar_reference_bit_for_bit() {
             for frame in &frames {
                 let reference = reference_unproject(frame);
                 for threads in [Threads::Single, Threads::Rayon] {
-                    assert_eq!(frame.unproject(threads), reference, "unproject {height}, scene {scene}, {threads:?}");
+                    let what = format!("unproject {height}, scene {scene}, {threads:?}");
+                    assert_bit_identical(&frame.unproject(threads), &reference, &what);
                 }
+                let mut scalar = PointCloud::default();
+                frame.unproject_with(Threads::Single, &mut scalar, pulp::Arch::Scalar);
+                assert_bit_identical(&scalar, &reference, &format!("scalar-arch unproject {height}, scene {scene}"));
                 clouds.push(reference);
             }
             clouds.push(border_cloud(&target, size, frames[0].channels()));
@@ -252,6 +270,12 @@ fn fast_paths_equal_the_scalar_reference_bit_for_bit() {
             for threads in [Threads::Single, Threads::Rayon] {
                 let got = splatter.splat(&real, &imagined, &target, threads).expect("splat");
                 assert!(got == expected, "splat {height}, scene {scene}, {threads:?}");
+            }
+            if scene == 1 {
+                // Only imagined frames.
+                let expected = reference_splat(&[], &imagined, &target, &locator);
+                let got = splatter.splat(&[], &imagined, &target, Threads::Single).expect("splat");
+                assert!(got == expected, "imagined-only splat {height}");
             }
             // pulp's baseline fallback runs the same code without AVX: the same bits.
             splatter.arch = pulp::Arch::Scalar;
