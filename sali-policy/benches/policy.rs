@@ -4,7 +4,7 @@
 
 use candle_core::Device;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use sali_policy::kernel::PackedWeight;
+use sali_policy::kernel::{Activation, PackedWeight};
 use sali_policy::synthetic::{StepShape, synthetic_step};
 use sali_policy::{Config, GlocalTextPathNavCMT, Weights};
 
@@ -47,7 +47,7 @@ fn kernel(c: &mut Criterion) {
         g.bench_function(format!("rows_{rows}"), |b| {
             b.iter(|| {
                 for w in &weights {
-                    std::hint::black_box(w.forward(&x[..rows * in_dim], rows, &bias));
+                    std::hint::black_box(w.forward(&x[..rows * in_dim], rows, &bias, Activation::Identity));
                 }
             })
         });

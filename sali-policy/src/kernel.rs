@@ -18,6 +18,15 @@ const TILE_VECS: usize = 4;
 /// Panel rows per cache block: 64 x 64 floats = 16 KiB of L1.
 const K_BLOCK: usize = 64;
 
+/// What the kernel applies to `x W^T + b` before writing it out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Activation {
+    /// Nothing (a plain `nn.Linear`).
+    Identity,
+    /// PyTorch's exact-form GELU `0.5 x (1 + erf(x / sqrt 2))`, as BERT's intermediate layer applies it.
+    GeluErf,
+}
+
 /// `W [out, in]` repacked once into column panels: panel `p` holds `W[64p + c][k]` at `[k][c]`, so a
 /// register tile streams it front to back (zero-padded past `out`).
 #[derive(Debug, Clone)]
@@ -53,13 +62,13 @@ impl PackedWeight {
         self.in_dim
     }
 
-    /// `y [rows, out] = x [rows, in] · W^T + b` for row-major `x`; one task per panel.
-    pub fn forward(&self, x: &[f32], rows: usize, bias: &[f32]) -> Vec<f32> {
-        self.forward_on(Arch::new(), x, rows, bias)
+    /// `y [rows, out] = act(x [rows, in] · W^T + b)` for row-major `x`; one task per panel.
+    pub fn forward(&self, x: &[f32], rows: usize, bias: &[f32], act: Activation) -> Vec<f32> {
+        self.forward_on(Arch::new(), x, rows, bias, act)
     }
 
     /// [`Self::forward`] on a chosen instruction set (tests pin each one against the others).
-    fn forward_on(&self, arch: Arch, x: &[f32], rows: usize, bias: &[f32]) -> Vec<f32> {
+    fn forward_on(&self, arch: Arch, x: &[f32], rows: usize, bias: &[f32], act: Activation) -> Vec<f32> {
         let (in_dim, out_dim) = (self.in_dim, self.out_dim);
         debug_assert_eq!(x.len(), rows * in_dim);
         debug_assert_eq!(bias.len(), out_dim);
@@ -72,8 +81,9 @@ impl PackedWeight {
             .into_par_iter()
             .map(|p| {
                 let panel = &self.panels[p * panel_len..(p + 1) * panel_len];
+                let bias = &bias[p * PANEL..((p + 1) * PANEL).min(out_dim)];
                 let mut out = vec![0.0f32; rows * PANEL];
-                arch.dispatch(PanelTask { x, in_dim, panel, out: &mut out });
+                arch.dispatch(PanelTask { x, in_dim, panel, bias, act, out: &mut out });
                 out
             })
             .collect();
@@ -81,27 +91,31 @@ impl PackedWeight {
             let n0 = p * PANEL;
             let width = PANEL.min(out_dim - n0);
             for (y_row, out_row) in y.chunks_exact_mut(out_dim).zip(out.chunks_exact(PANEL)) {
-                for ((y, &o), &b) in y_row[n0..n0 + width].iter_mut().zip(&out_row[..width]).zip(&bias[n0..n0 + width])
-                {
-                    *y = o + b;
-                }
+                y_row[n0..n0 + width].copy_from_slice(&out_row[..width]);
             }
         }
         y
     }
 }
 
-/// A packed `nn.Linear` as a candle op on `[rows, in]` f32 CPU tensors.
+/// A packed `nn.Linear` (and its activation) as a candle op on `[rows, in]` f32 CPU tensors.
 #[derive(Debug, Clone)]
 pub struct PackedLinear {
     weight: Arc<PackedWeight>,
     bias: Arc<[f32]>,
+    act: Activation,
 }
 
 impl PackedLinear {
     /// From a row-major `[out, in]` weight and its `[out]` bias.
     pub fn new(weight: &[f32], bias: &[f32], in_dim: usize) -> Self {
-        Self { weight: Arc::new(PackedWeight::pack(weight, bias.len(), in_dim)), bias: bias.into() }
+        let weight = Arc::new(PackedWeight::pack(weight, bias.len(), in_dim));
+        Self { weight, bias: bias.into(), act: Activation::Identity }
+    }
+
+    /// The same weights with another activation (shares the packed panels).
+    pub fn with_activation(&self, act: Activation) -> Self {
+        Self { act, ..self.clone() }
     }
 
     /// Output features.
@@ -124,16 +138,19 @@ impl CustomOp1 for PackedLinear {
         let Some((start, end)) = layout.contiguous_offsets() else {
             candle_core::bail!("packed-linear-f32: non-contiguous input")
         };
-        let y = self.weight.forward(&data[start..end], rows, &self.bias);
+        let y = self.weight.forward(&data[start..end], rows, &self.bias, self.act);
         Ok((CpuStorage::F32(y), Shape::from((rows, self.weight.out_dim))))
     }
 }
 
-/// Every input row against one panel, written as `out [rows, 64]`.
+/// Every input row against one panel, written as `out [rows, 64]` = `act(x W^T + b)`.
 struct PanelTask<'a> {
     x: &'a [f32],
     in_dim: usize,
     panel: &'a [f32],
+    /// The panel's slice of the bias (shorter than 64 for the last panel).
+    bias: &'a [f32],
+    act: Activation,
     out: &'a mut [f32],
 }
 
@@ -142,7 +159,7 @@ impl WithSimd for PanelTask<'_> {
 
     #[inline(always)]
     fn with_simd<S: Simd>(self, simd: S) -> Self::Output {
-        let PanelTask { x, in_dim, panel, out } = self;
+        let PanelTask { x, in_dim, panel, bias, act, out } = self;
         let rows = out.len() / PANEL;
         let tile_cols = TILE_VECS * S::F32_LANES;
         // Rows per tile: 6 x 4 accumulators fill AVX-512's 32 registers; narrower ISAs have 16.
@@ -172,7 +189,46 @@ impl WithSimd for PanelTask<'_> {
                 }
             }
         }
+        // Epilogue while the tile is in cache, in parallel and vectorised with the rest.
+        for row in out.chunks_exact_mut(PANEL) {
+            let row = &mut row[..bias.len()];
+            match act {
+                Activation::Identity => row.iter_mut().zip(bias).for_each(|(v, &b)| *v += b),
+                Activation::GeluErf => row.iter_mut().zip(bias).for_each(|(v, &b)| *v = gelu_erf(*v + b)),
+            }
+        }
     }
+}
+
+/// `0.5 x (1 + erf(x / sqrt 2))` with the Abramowitz-Stegun 7.1.26 erf (|error| <= 1.5e-7) and
+/// [`exp_f32`], branch-free so that it vectorises (the tanh form would be off by 1e-4).
+#[inline(always)]
+pub fn gelu_erf(x: f32) -> f32 {
+    let a = (x * std::f32::consts::FRAC_1_SQRT_2).abs();
+    let t = 1.0 / (1.0 + 0.327_591_1 * a);
+    let poly = t * (0.254_829_6 + t * (-0.284_496_74 + t * (1.421_413_8 + t * (-1.453_152_1 + t * 1.061_405_4))));
+    let erf_abs = 1.0 - poly * exp_f32(-a * a);
+    0.5 * x * (1.0 + erf_abs.copysign(x))
+}
+
+/// `e^x` in f32 to ~1 ulp without a libm call (Cephes `expf`: `x = n ln 2 + r`, degree-6 polynomial
+/// in `r`, then `2^n` through the exponent bits), so loops over it vectorise. Inputs above 88 clamp
+/// to 88 (GELU only asks for `e^(-a^2)`).
+#[inline(always)]
+pub fn exp_f32(x: f32) -> f32 {
+    // Below -87.3 the result is subnormal; clamping gives ~1e-38 instead of 0, far below any tolerance.
+    let x = x.clamp(-87.336_55, 88.0);
+    let n = (x * std::f32::consts::LOG2_E).round();
+    let r = x - n * 0.693_359_4 + n * 2.121_944_4e-4;
+    let p = 1.987_569_1e-4;
+    let p = p * r + 1.398_199_9e-3;
+    let p = p * r + 8.333_452e-3;
+    let p = p * r + 4.166_579_6e-2;
+    let p = p * r + 0.166_666_65;
+    let p = p * r + 0.5;
+    let y = p * r * r + r + 1.0;
+    // n is in [-126, 127] here, so the biased exponent stays a normal number's.
+    y * f32::from_bits(((n as i32 + 127) as u32) << 23)
 }
 
 /// Panel rows `k0..k1`; `first` starts the sums at zero instead of the partial sums in `out`.
@@ -225,7 +281,7 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     fn linear_rows(x: &[f32], w: &[f32], b: &[f32], rows: usize, in_dim: usize) -> Vec<f32> {
-        PackedWeight::pack(w, b.len(), in_dim).forward(x, rows, b)
+        PackedWeight::pack(w, b.len(), in_dim).forward(x, rows, b, Activation::Identity)
     }
 
     fn naive(x: &[f32], w: &[f32], b: &[f32], rows: usize, in_dim: usize) -> Vec<f64> {
@@ -270,16 +326,58 @@ mod tests {
         let w: Vec<f32> = (0..out * in_dim).map(|_| rng.random_range(-1.0..1.0)).collect();
         let b: Vec<f32> = (0..out).map(|_| rng.random_range(-1.0..1.0)).collect();
         let packed = PackedWeight::pack(&w, out, in_dim);
-        let best = packed.forward(&x, rows, &b);
-        let scalar = packed.forward_on(Arch::Scalar, &x, rows, &b);
-        assert_eq!(best, scalar);
-        #[cfg(target_arch = "x86_64")]
-        if let Some(v3) = pulp::x86::V3::try_new() {
-            assert_eq!(best, packed.forward_on(Arch::V3(v3), &x, rows, &b));
+        for act in [Activation::Identity, Activation::GeluErf] {
+            let best = packed.forward(&x, rows, &b, act);
+            let scalar = packed.forward_on(Arch::Scalar, &x, rows, &b, act);
+            assert_eq!(best, scalar, "{act:?}");
+            #[cfg(target_arch = "x86_64")]
+            if let Some(v3) = pulp::x86::V3::try_new() {
+                assert_eq!(best, packed.forward_on(Arch::V3(v3), &x, rows, &b, act), "{act:?}");
+            }
+            // And a row alone gives the same bits as inside a batch.
+            let alone = packed.forward(&x[5 * in_dim..6 * in_dim], 1, &b, act);
+            assert_eq!(alone[..], best[5 * out..6 * out], "{act:?}");
         }
-        // And a row alone gives the same bits as inside a batch.
-        let alone = packed.forward(&x[5 * in_dim..6 * in_dim], 1, &b);
-        assert_eq!(alone[..], best[5 * out..6 * out]);
+    }
+
+    #[test]
+    fn exp_is_within_two_ulp_of_libm() {
+        for i in -87_000..88_000 {
+            let x = i as f32 * 1e-3;
+            let (ours, libm) = (exp_f32(x), x.exp());
+            assert!((ours - libm).abs() <= 2.0 * f32::EPSILON * libm, "exp({x}): {ours} vs {libm}");
+        }
+        assert!(exp_f32(-1e4) < 1e-37 && exp_f32(-1e4) >= 0.0);
+        assert!(exp_f32(f32::NEG_INFINITY) >= 0.0);
+    }
+
+    #[test]
+    fn fused_gelu_matches_the_float64_erf_form() {
+        // libm's erf in f64 as the reference; A&S 7.1.26 guarantees 1.5e-7 on erf.
+        for i in -8000..=8000 {
+            let x = i as f32 * 1e-3;
+            let exact = 0.5 * f64::from(x) * (1.0 + erf_f64(f64::from(x) / std::f64::consts::SQRT_2));
+            let ours = f64::from(gelu_erf(x));
+            assert!((ours - exact).abs() <= 1e-6 * (1.0 + exact.abs()), "gelu({x}): {ours} vs {exact}");
+        }
+    }
+
+    /// erf by its Maclaurin series (|x| < 3) or the continued fraction tail, both in f64.
+    fn erf_f64(x: f64) -> f64 {
+        if x.abs() < 3.0 {
+            let (mut term, mut sum, mut n) = (x, x, 0.0f64);
+            while term.abs() > 1e-17 {
+                n += 1.0;
+                term *= -x * x / n;
+                sum += term / (2.0 * n + 1.0);
+            }
+            sum * 2.0 / std::f64::consts::PI.sqrt()
+        } else {
+            // erfc(x) = exp(-x^2)/(x sqrt(pi)) * (1 - 1/(2x^2) + 3/(4x^4) - ...) is < 2.3e-5 here.
+            let x2 = x * x;
+            let tail = (-x2).exp() / (x.abs() * std::f64::consts::PI.sqrt()) * (1.0 - 0.5 / x2 + 0.75 / (x2 * x2));
+            (1.0 - tail).copysign(x)
+        }
     }
 
     #[test]

@@ -50,6 +50,15 @@ impl Linear {
 
     /// Apply to `[.., in]`.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        self.forward_act(x, kernel::Activation::Identity)
+    }
+
+    /// `gelu_erf(self.forward(x))`, fused into the kernel's epilogue on the CPU (same bits).
+    pub fn forward_gelu(&self, x: &Tensor) -> Result<Tensor> {
+        self.forward_act(x, kernel::Activation::GeluErf)
+    }
+
+    fn forward_act(&self, x: &Tensor, act: kernel::Activation) -> Result<Tensor> {
         let dims = x.dims();
         let in_dim = dims.last().copied().unwrap_or(0);
         let rows = x.elem_count().checked_div(in_dim).unwrap_or(0);
@@ -60,7 +69,7 @@ impl Linear {
                 if let Some(last) = out_dims.last_mut() {
                     *last = op.out_dim();
                 }
-                x2.apply_op1_no_bwd(op)?
+                x2.apply_op1_no_bwd(&op.with_activation(act))?
             }
             LinearWeight::Packed(_) => {
                 let found = format!("{:?} on {:?}", x.dtype(), x.device().location());
@@ -70,7 +79,11 @@ impl Linear {
                 if let Some(last) = out_dims.last_mut() {
                     *last = weight.dim(0)?;
                 }
-                x2.matmul(&weight.t()?)?.broadcast_add(&self.bias)?
+                let y = x2.matmul(&weight.t()?)?.broadcast_add(&self.bias)?;
+                match act {
+                    kernel::Activation::Identity => y,
+                    kernel::Activation::GeluErf => gelu(&y)?,
+                }
             }
         };
         Ok(y.reshape(out_dims)?)
@@ -297,7 +310,7 @@ impl Intermediate {
 
     /// `gelu_erf(dense(x))`.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        gelu(&self.dense.forward(x)?)
+        self.dense.forward_gelu(x)
     }
 }
 
@@ -337,9 +350,9 @@ pub fn extend_neg_masks(masks: &Tensor) -> Result<Tensor> {
 
 /// Exact-form GELU `0.5 x (1 + erf(x / sqrt 2))` (PyTorch's default, not the tanh one).
 ///
-/// candle's `gelu_erf` evaluates erf in f64 at ~20 ns per element; this f32 kernel uses the
-/// Abramowitz-Stegun 7.1.26 erf (|error| <= 1.5e-7), about 5x faster and far inside the parity
-/// tolerances (the tanh form is off by 1e-4).
+/// candle's `gelu_erf` evaluates erf in f64 at ~20 ns per element; on the CPU in f32 this uses
+/// [`kernel::gelu_erf`] (Abramowitz-Stegun erf, |error| <= 1.5e-7), far inside the parity
+/// tolerances (the tanh form is off by 1e-4). Linear layers fuse it instead ([`Linear::forward_gelu`]).
 pub fn gelu(x: &Tensor) -> Result<Tensor> {
     if x.dtype() == DType::F32 && x.device().is_cpu() {
         Ok(x.contiguous()?.apply_op1_no_bwd(&GeluErfF32)?)
@@ -350,15 +363,6 @@ pub fn gelu(x: &Tensor) -> Result<Tensor> {
 
 struct GeluErfF32;
 
-fn erf_f32(x: f32) -> f32 {
-    // Abramowitz & Stegun 7.1.26.
-    let a = x.abs();
-    let t = 1.0 / (1.0 + 0.327_591_1 * a);
-    let poly = t * (0.254_829_6 + t * (-0.284_496_74 + t * (1.421_413_8 + t * (-1.453_152_1 + t * 1.061_405_4))));
-    let y = 1.0 - poly * (-a * a).exp();
-    y.copysign(x)
-}
-
 impl CustomOp1 for GeluErfF32 {
     fn name(&self) -> &'static str {
         "gelu-erf-f32"
@@ -366,9 +370,8 @@ impl CustomOp1 for GeluErfF32 {
 
     fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
         let CpuStorage::F32(data) = storage else { candle_core::bail!("gelu-erf-f32: not an f32 tensor") };
-        let gelu = |v: f32| 0.5 * v * (1.0 + erf_f32(v * std::f32::consts::FRAC_1_SQRT_2));
         let out: Vec<f32> = match layout.contiguous_offsets() {
-            Some((start, end)) => data[start..end].iter().map(|&v| gelu(v)).collect(),
+            Some((start, end)) => data[start..end].iter().map(|&v| kernel::gelu_erf(v)).collect(),
             None => candle_core::bail!("gelu-erf-f32: non-contiguous input"),
         };
         Ok((CpuStorage::F32(out), layout.shape().clone()))
@@ -392,6 +395,25 @@ mod tests {
         let tanh = x.gelu().and_then(|t| t.to_vec1::<f32>()).expect("tanh");
         let gap = ours.iter().zip(&tanh).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
         assert!(gap > 1e-4, "tanh gap {gap}");
+    }
+
+    #[test]
+    fn fused_gelu_gives_the_same_bits_as_gelu_after_linear() {
+        let dev = Device::Cpu;
+        let w = Tensor::from_vec(
+            (0..600).map(|i| ((i * 37) % 101) as f32 * 0.02 - 1.0).collect::<Vec<_>>(),
+            (20, 30),
+            &dev,
+        )
+        .expect("w");
+        let b = Tensor::from_vec((0..20).map(|i| i as f32 * 0.1 - 1.0).collect::<Vec<_>>(), 20, &dev).expect("b");
+        let lin = Linear::from_parts(w, b).expect("linear");
+        let x =
+            Tensor::from_vec((0..210).map(|i| ((i * 13) % 17) as f32 * 0.1 - 0.8).collect::<Vec<_>>(), (7, 30), &dev)
+                .expect("x");
+        let fused = lin.forward_gelu(&x).and_then(|t| Ok(t.to_vec2::<f32>()?)).expect("fused");
+        let apart = lin.forward(&x).and_then(|y| gelu(&y)).and_then(|t| Ok(t.to_vec2::<f32>()?)).expect("apart");
+        assert_eq!(fused, apart);
     }
 
     #[test]

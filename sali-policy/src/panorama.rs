@@ -7,7 +7,7 @@ use candle_core::{DType, Tensor};
 
 use crate::config::Config;
 use crate::error::{Result, input_err};
-use crate::nn::{Embedding, LayerNorm, Linear, attend, gelu, split_heads};
+use crate::nn::{Embedding, LayerNorm, Linear, attend, split_heads};
 use crate::weights::{Init, Vb};
 
 /// Inputs of mode `panorama`, with DUET's batch names. Masks and ids as in the reference files.
@@ -82,7 +82,7 @@ impl PanoLayer {
         let a = attend(&q, &k, &v, Some(key_padding), scale)?;
         let x = (x + self.out_proj.forward(&a)?)?;
         let h = self.norm2.forward(&x)?;
-        let h = self.linear2.forward(&gelu(&self.linear1.forward(&h)?)?)?;
+        let h = self.linear2.forward(&self.linear1.forward_gelu(&h)?)?;
         Ok((x + h)?)
     }
 }
