@@ -186,7 +186,7 @@ impl Splatter {
         }
         let Self { locator, real: real_z, imagined: imagined_z, winners, arch } = self;
         real_z.build(real, target, locator, None, threads, *arch);
-        imagined_z.build(imagined, target, locator, Some(&real_z.keys), threads, *arch);
+        imagined_z.build(imagined, target, locator, Some(&real_z.cells), threads, *arch);
 
         let size = locator.size();
         let n = size.pixels();
@@ -267,21 +267,21 @@ fn key_point(key: u64) -> usize {
 /// `pixels` that points which cannot write are sent to, so the z passes need no branch.
 #[derive(Debug, Default)]
 struct ZBuffer {
-    zmin_bits: Vec<u64>,
-    keys: Vec<u64>,
+    /// Per target pixel, then the spare slot.
+    cells: Vec<Cell>,
     /// Per point of the tier: target pixel (or the spare slot) and range.
     pixels: Vec<u32>,
     ranges: Vec<f64>,
     /// Start of each cloud in the tier's point index.
     offsets: Vec<usize>,
-    /// True when `keys` may hold points (an inactive tier resets them once).
+    /// True when `cells` may hold points (an inactive tier resets them once).
     dirty: bool,
 }
 
 impl ZBuffer {
     /// The first `n` pixels' keys and zmin, and where the tier's points sit in the guidance's cloud slots.
     fn view(&self, n: usize, slot_base: u32) -> TierView<'_> {
-        TierView { keys: &self.keys[..n], zmin_bits: &self.zmin_bits[..n], offsets: &self.offsets, slot_base }
+        TierView { cells: &self.cells[..n], offsets: &self.offsets, slot_base, active: !self.offsets.is_empty() }
     }
 
     fn build(
@@ -289,18 +289,16 @@ impl ZBuffer {
         clouds: &[&PointCloud],
         target: &PanoPose,
         locator: &PixelLocator,
-        blocked: Option<&[u64]>,
+        blocked: Option<&[Cell]>,
         threads: Threads,
         arch: pulp::Arch,
     ) {
         let n = locator.size().pixels();
         if clouds.is_empty() {
             // An empty tier reads as all-empty keys: reset once, then keep (the merge reads it without a branch).
-            if self.dirty || self.keys.len() != n + 1 {
-                self.keys.clear();
-                self.keys.resize(n + 1, 0);
-                self.zmin_bits.clear();
-                self.zmin_bits.resize(n + 1, DEPTH_SCALE_M.to_bits());
+            if self.dirty || self.cells.len() != n + 1 {
+                self.cells.clear();
+                self.cells.resize(n + 1, Cell::EMPTY);
                 self.offsets.clear();
                 self.dirty = false;
             }
@@ -317,22 +315,18 @@ impl ZBuffer {
         let to_pano = PanoFromWorld::new(target);
         // A point at or beyond 10.1 m fails `range < zmin + 0.1` for every zmin ≤ 10 m, and cannot lower zmin.
         let max_range = DEPTH_SCALE_M + Z_TOLERANCE_M;
-        let empty_z = DEPTH_SCALE_M.to_bits();
-        let Self { zmin_bits, keys, pixels, ranges, offsets, .. } = self;
+        let Self { cells, pixels, ranges, offsets, .. } = self;
         // Every element is overwritten below, so only a size change costs a fill.
         pixels.resize(total, spare);
         ranges.resize(total, 0.0);
-        zmin_bits.clear();
-        zmin_bits.resize(n + 1, empty_z);
-        keys.clear();
-        keys.resize(n + 1, 0);
-        let zmin = &mut zmin_bits[..n + 1];
-        let keys = &mut keys[..n + 1];
+        cells.clear();
+        cells.resize(n + 1, Cell::EMPTY);
+        let cells = &mut cells[..n + 1];
         let locate = Locate { locator, to_pano, max_range, spare, blocked: blocked.map(|b| &b[..n + 1]) };
         // Code inlined into a dispatch is compiled for the best instruction set the CPU has (AVX-512, AVX2 or
         // baseline); the loops are plain Rust without fast-math, so every variant computes the same bits.
         match threads {
-            Threads::Single => arch.dispatch(LocateTier { locate: &locate, clouds, offsets, pixels, ranges, zmin }),
+            Threads::Single => arch.dispatch(LocateTier { locate: &locate, clouds, offsets, pixels, ranges, cells }),
             Threads::Rayon => {
                 const CHUNK: usize = 16 * LOCATE_BATCH;
                 for (cloud, &offset) in clouds.iter().zip(offsets.iter()) {
@@ -344,11 +338,11 @@ impl ZBuffer {
                 }
                 // The z-buffer passes are a few memory operations per point: on a couple of cores, atomics and
                 // fine-grained tasks cost more than they save, so only the pixel lookup above runs in parallel.
-                arch.dispatch(LowerZmin { zmin, pixels, ranges });
+                arch.dispatch(LowerZmin { cells, pixels, ranges });
             }
         }
         // Winner among the points within the tolerance of the front surface; the same pass for both thread modes.
-        arch.dispatch(KeyPass { clouds, offsets, pixels, ranges, zmin, keys });
+        arch.dispatch(KeyPass { clouds, offsets, pixels, ranges, cells });
     }
 }
 
@@ -362,14 +356,14 @@ struct LocateTier<'a, 'b> {
     offsets: &'b [usize],
     pixels: &'b mut [u32],
     ranges: &'b mut [f64],
-    zmin: &'b mut [u64],
+    cells: &'b mut [Cell],
 }
 
 impl pulp::WithSimd for LocateTier<'_, '_> {
     type Output = ();
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _: S) {
-        locate_tier(self.locate, self.clouds, self.offsets, self.pixels, self.ranges, self.zmin)
+        locate_tier(self.locate, self.clouds, self.offsets, self.pixels, self.ranges, self.cells)
     }
 }
 
@@ -390,7 +384,7 @@ impl pulp::WithSimd for LocateChunk<'_, '_> {
 }
 
 struct LowerZmin<'b> {
-    zmin: &'b mut [u64],
+    cells: &'b mut [Cell],
     pixels: &'b [u32],
     ranges: &'b [f64],
 }
@@ -399,7 +393,7 @@ impl pulp::WithSimd for LowerZmin<'_> {
     type Output = ();
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _: S) {
-        lower_zmin(self.zmin, self.pixels, self.ranges)
+        lower_zmin(self.cells, self.pixels, self.ranges)
     }
 }
 
@@ -408,15 +402,14 @@ struct KeyPass<'b> {
     offsets: &'b [usize],
     pixels: &'b [u32],
     ranges: &'b [f64],
-    zmin: &'b [u64],
-    keys: &'b mut [u64],
+    cells: &'b mut [Cell],
 }
 
 impl pulp::WithSimd for KeyPass<'_> {
     type Output = ();
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _: S) {
-        key_pass(self.clouds, self.offsets, self.pixels, self.ranges, self.zmin, self.keys)
+        key_pass(self.clouds, self.offsets, self.pixels, self.ranges, self.cells)
     }
 }
 
@@ -428,35 +421,37 @@ fn locate_tier(
     offsets: &[usize],
     pixels: &mut [u32],
     ranges: &mut [f64],
-    zmin: &mut [u64],
+    cells: &mut [Cell],
 ) {
     for (cloud, &offset) in clouds.iter().zip(offsets) {
         let px = &mut pixels[offset..offset + cloud.len()];
         let rg = &mut ranges[offset..offset + cloud.len()];
-        locate.run(cloud, 0, px, rg, |px, rg| lower_zmin(zmin, px, rg));
+        locate.run(cloud, 0, px, rg, |px, rg| lower_zmin(cells, px, rg));
     }
 }
 
 /// `keys[p] = max(keys[p], key)` for every point within the tolerance of its pixel's front surface.
 #[inline(always)]
-fn key_pass(clouds: &[&PointCloud], offsets: &[usize], pixels: &[u32], ranges: &[f64], zmin: &[u64], keys: &mut [u64]) {
+fn key_pass(clouds: &[&PointCloud], offsets: &[usize], pixels: &[u32], ranges: &[f64], cells: &mut [Cell]) {
     for (cloud, &offset) in clouds.iter().zip(offsets) {
         let px = &pixels[offset..offset + cloud.len()];
         let rg = &ranges[offset..offset + cloud.len()];
         for (i, ((&p, &r), &class)) in px.iter().zip(rg).zip(cloud.semantic()).enumerate() {
             let p = p as usize;
-            let front = r < f64::from_bits(zmin[p]) + Z_TOLERANCE_M;
+            let cell = &mut cells[p];
+            let front = r < f64::from_bits(cell.zmin_bits) + Z_TOLERANCE_M;
             // Points that cannot write go to the spare slot, so no branch is needed here.
             let key = if front { winner_key(class, r, offset + i) } else { 0 };
-            keys[p] = keys[p].max(key);
+            cell.key = cell.key.max(key);
         }
     }
 }
 
 /// A built tier, as the merge reads it.
 struct TierView<'a> {
-    keys: &'a [u64],
-    zmin_bits: &'a [u64],
+    cells: &'a [Cell],
+    /// False for a tier without clouds (all cells empty).
+    active: bool,
     /// Start of each cloud in the tier's point index.
     offsets: &'a [usize],
     /// Slot of the tier's first cloud among all clouds (real first, then imagined).
@@ -488,33 +483,55 @@ impl pulp::WithSimd for Merge<'_> {
     type Output = ();
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _: S) {
+        // Without imagined clouds the merge need not read that tier's cells at all.
+        if self.imagined.active { self.run::<true>() } else { self.run::<false>() }
+    }
+}
+
+impl Merge<'_> {
+    #[inline(always)]
+    fn run<const IMAGINED: bool>(self) {
         let Self { real, imagined, depth_m, semantic, valid, imagined_out, winners } = self;
         let n = depth_m.len();
-        let (rk, ik, rz, iz) = (&real.keys[..n], &imagined.keys[..n], &real.zmin_bits[..n], &imagined.zmin_bits[..n]);
+        let (real_cells, imagined_cells) = (&real.cells[..n], &imagined.cells[..n]);
         let (semantic, valid, imagined_out, winners) =
             (&mut semantic[..n], &mut valid[..n], &mut imagined_out[..n], &mut winners[..n]);
         for i in 0..n {
-            let from_real = rk[i] != 0;
-            let key = if from_real { rk[i] } else { ik[i] };
-            let zmin = f64::from_bits(if from_real { rz[i] } else { iz[i] });
-            let ok = key != 0;
-            depth_m[i] = if ok { zmin as f32 } else { 0.0 };
-            semantic[i] = key_class(key);
+            let rc = real_cells[i];
+            let ic = if IMAGINED { imagined_cells[i] } else { Cell::EMPTY };
+            let from_real = rc.key != 0;
+            let cell = if from_real { rc } else { ic };
+            let ok = cell.key != 0;
+            depth_m[i] = if ok { f64::from_bits(cell.zmin_bits) as f32 } else { 0.0 };
+            semantic[i] = key_class(cell.key);
             valid[i] = ok;
             imagined_out[i] = ok & !from_real;
-            let point = key_point(key);
+            let point = key_point(cell.key);
             let winner = if from_real { real.locate_point(point) } else { imagined.locate_point(point) };
             winners[i] = if ok { winner } else { (u32::MAX, 0) };
         }
     }
 }
 
+/// One z-buffer cell: the tier's min range (f64 bits) and winner key, side by side so that the key pass, which
+/// reads one and updates the other, touches one cache line per point.
+#[derive(Debug, Clone, Copy)]
+struct Cell {
+    zmin_bits: u64,
+    key: u64,
+}
+
+impl Cell {
+    /// No point yet: zmin at 10 m (Pathdreamer's empty depth), key 0.
+    const EMPTY: Self = Self { zmin_bits: DEPTH_SCALE_M.to_bits(), key: 0 };
+}
+
 /// `zmin[p] = min(zmin[p], range)` per point (ranges are ≥ 0 or NaN, so their bit patterns order like the values
 /// wherever it matters: NaN only reaches the spare slot).
 #[inline(always)]
-fn lower_zmin(zmin: &mut [u64], pixels: &[u32], ranges: &[f64]) {
+fn lower_zmin(cells: &mut [Cell], pixels: &[u32], ranges: &[f64]) {
     for (&p, &r) in pixels.iter().zip(ranges) {
-        let z = &mut zmin[p as usize];
+        let z = &mut cells[p as usize].zmin_bits;
         *z = (*z).min(r.to_bits());
     }
 }
@@ -527,7 +544,7 @@ struct Locate<'a> {
     /// Pixel index of the z-buffer's spare slot.
     spare: u32,
     /// The real tier's keys, for an imagined tier.
-    blocked: Option<&'a [u64]>,
+    blocked: Option<&'a [Cell]>,
 }
 
 impl Locate<'_> {
@@ -550,7 +567,7 @@ impl Locate<'_> {
             if let Some(blocked) = self.blocked {
                 // Imagined points only land where no real point won (the spare slot stays spare).
                 for p in px.iter_mut() {
-                    *p = if blocked[*p as usize] != 0 { self.spare } else { *p };
+                    *p = if blocked[*p as usize].key != 0 { self.spare } else { *p };
                 }
             }
             after_batch(px, rg);
