@@ -105,18 +105,21 @@ fn benches(c: &mut Criterion) {
     }
     group.finish();
 
-    // Bandwidth probe: copy a 64 MiB buffer (read + write = 128 MiB moved per iteration).
+    // Bandwidth probes: copy a 64 MiB buffer (DRAM) and an 8 MiB one (about the 256×512 working set, which stays
+    // in the last-level cache); throughput counts read + write.
     let mut bw = c.benchmark_group("memory_floor");
     bw.sample_size(20).measurement_time(Duration::from_secs(4));
-    let src = vec![1u64; 8 << 20];
-    let mut dst = vec![0u64; 8 << 20];
-    bw.throughput(Throughput::Bytes(2 * 8 * (8 << 20) as u64));
-    bw.bench_function("copy_64MiB", |b| {
-        b.iter(|| {
-            dst.copy_from_slice(black_box(&src));
-            black_box(dst[12345])
-        })
-    });
+    for (name, words) in [("copy_64MiB", 8usize << 20), ("copy_8MiB", 1 << 20)] {
+        let src = vec![1u64; words];
+        let mut dst = vec![0u64; words];
+        bw.throughput(Throughput::Bytes(2 * 8 * words as u64));
+        bw.bench_function(name, |b| {
+            b.iter(|| {
+                dst.copy_from_slice(black_box(&src));
+                black_box(dst[12345])
+            })
+        });
+    }
     bw.finish();
 }
 

@@ -416,7 +416,15 @@ impl PixelLocator {
         let (pixels, ranges) = (&mut pixels[..n], &mut ranges[..n]);
         let (w, h) = (self.size.width(), self.size.height());
         let (column_bins, row_bins) = (self.column_guess.len(), self.row_guess.len());
-        if n == 0 || self.column_pairs.len() != w || self.row_pairs.len() != h || column_bins == 0 || row_bins == 0 {
+        // (Never true for tables made by `new`; stating it lets the compiler drop the bounds checks below.)
+        if n == 0
+            || w == 0
+            || h == 0
+            || self.column_pairs.len() != w
+            || self.row_pairs.len() != h
+            || column_bins == 0
+            || row_bins == 0
+        {
             return;
         }
         // Fixed-length views let the compiler drop the bounds checks of the table loads below.

@@ -433,16 +433,23 @@ fn locate_tier(
 /// `keys[p] = max(keys[p], key)` for every point within the tolerance of its pixel's front surface.
 #[inline(always)]
 fn key_pass(clouds: &[&PointCloud], offsets: &[usize], pixels: &[u32], ranges: &[f64], cells: &mut [Cell]) {
+    let mut keys = [0u64; LOCATE_BATCH];
     for (cloud, &offset) in clouds.iter().zip(offsets) {
         let px = &pixels[offset..offset + cloud.len()];
         let rg = &ranges[offset..offset + cloud.len()];
-        for (i, ((&p, &r), &class)) in px.iter().zip(rg).zip(cloud.semantic()).enumerate() {
-            let p = p as usize;
-            let cell = &mut cells[p];
-            let front = r < f64::from_bits(cell.zmin_bits) + Z_TOLERANCE_M;
-            // Points that cannot write go to the spare slot, so no branch is needed here.
-            let key = if front { winner_key(class, r, offset + i) } else { 0 };
-            cell.key = cell.key.max(key);
+        let batches = px.chunks(LOCATE_BATCH).zip(rg.chunks(LOCATE_BATCH)).zip(cloud.semantic().chunks(LOCATE_BATCH));
+        for (k, ((px, rg), classes)) in batches.enumerate() {
+            // The keys first, in a loop of their own that vectorises; then the scattered updates.
+            let first = offset + k * LOCATE_BATCH;
+            for (i, (key, (&r, &class))) in keys.iter_mut().zip(rg.iter().zip(classes)).enumerate() {
+                *key = winner_key(class, r, first + i);
+            }
+            for ((&p, &r), &key) in px.iter().zip(rg).zip(&keys) {
+                let cell = &mut cells[p as usize];
+                let front = r < f64::from_bits(cell.zmin_bits) + Z_TOLERANCE_M;
+                // Points that cannot write go to the spare slot, so no branch is needed here.
+                cell.key = cell.key.max(if front { key } else { 0 });
+            }
         }
     }
 }
@@ -462,7 +469,10 @@ impl TierView<'_> {
     /// (cloud slot, index within the cloud) of the tier's point `point`; clouds are few, so a count beats a search.
     #[inline(always)]
     fn locate_point(&self, point: usize) -> (u32, u32) {
-        let cloud = self.offsets.iter().skip(1).filter(|&&o| o <= point).count();
+        let mut cloud = 0;
+        for &o in self.offsets.get(1..).unwrap_or(&[]) {
+            cloud += usize::from(o <= point);
+        }
         let start = self.offsets.get(cloud).copied().unwrap_or(0);
         (self.slot_base + cloud as u32, point.wrapping_sub(start) as u32)
     }
