@@ -108,6 +108,14 @@ pub enum GraphError {
         /// serde_json's message.
         reason: String,
     },
+    /// A DUET reference scene (`scene.json`) that is malformed or contradicts the agent's rollout.
+    #[error("scene `{item}`: {reason}")]
+    Scene {
+        /// The offending item as a JSON path (`episode.steps[1].obs[0].heading`) or the file.
+        item: String,
+        /// What is wrong with it.
+        reason: String,
+    },
     /// Input building was called with no samples.
     #[error("cannot build policy inputs for an empty batch")]
     EmptyBatch,

@@ -9,6 +9,9 @@
 //! navigable node of each. [`build_policy_inputs`] turns a batch of memories into the padded tensors
 //! the policy reads (DUET_SPEC §7.1 names, shapes and orders, plus the imagination inputs).
 //!
+//! [`duet_scene`] parses DUET's reference scenes and replays their teacher-forced rollouts through the
+//! memory, with the network supplied by the caller (the parity checks of the graph and of the policy).
+//!
 //! It does no IO and runs no network: node embeddings come from the caller (the policy's panorama
 //! encoder), imagined panoramas are opaque [`PanoramaHandle`]s, and tensors are plain
 //! [`HostTensor`]s so this crate does not depend on candle.
@@ -34,6 +37,7 @@
 //! # Ok::<(), sali_graph::GraphError>(())
 //! ```
 
+pub mod duet_scene;
 pub mod error;
 pub mod export;
 pub mod floyd;
@@ -45,6 +49,10 @@ pub mod observation;
 pub mod pos;
 pub mod tensor;
 
+pub use duet_scene::{
+    DuetScene, RolloutKind, RolloutModel, RolloutRecord, SceneRollout, SceneStep, SceneTrajectory, StepPanorama,
+    TEACHER_ENDED, teacher_forced_rollout,
+};
 pub use error::{GraphError, Result};
 pub use export::{ExportConfig, MemorySnapshot};
 pub use floyd::{FloydGraph, UNKNOWN_DISTANCE};

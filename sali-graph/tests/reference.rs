@@ -3,49 +3,19 @@
 //! `batch.safetensors` and `step.safetensors` (node order included).
 
 use std::collections::BTreeMap;
-use std::path::Path;
 
 use safetensors::SafeTensors;
 use serde_json::Value;
 
 use sali_graph::{
-    Candidate, HostTensor, HybridMemory, MemoryConfig, Observation, PanoramaTokens, PolicyInputs, SampleInput,
-    build_policy_inputs,
+    DuetScene, GraphError, HostTensor, MemoryConfig, Observation, PolicyInputs, RolloutKind, RolloutModel,
+    StepPanorama, teacher_forced_rollout,
 };
 
 use crate::common::{RefTensor, f32s, i64s, shared_file, u8s};
 
 /// The exactness bar of the issue.
 const TOL: f32 = 1e-6;
-
-fn read_json(path: &Path) -> Value {
-    let text = std::fs::read_to_string(path).expect("read scene.json");
-    serde_json::from_str(&text).expect("parse scene.json")
-}
-
-fn position(scene: &Value, vp: &str) -> [f64; 3] {
-    let p = scene["positions"][vp].as_array().unwrap_or_else(|| panic!("no position for {vp}"));
-    [0, 1, 2].map(|i| p[i].as_f64().expect("coordinate"))
-}
-
-fn observation(scene: &Value, ob: &Value) -> Observation {
-    let vp = ob["viewpoint"].as_str().expect("viewpoint");
-    Observation {
-        viewpoint: vp.to_owned(),
-        position_in_world: position(scene, vp),
-        heading: ob["heading"].as_f64().expect("heading"),
-        elevation: ob["elevation"].as_f64().expect("elevation"),
-        candidates: ob["candidates"]
-            .as_array()
-            .expect("candidates")
-            .iter()
-            .map(|c| {
-                let id = c["viewpointId"].as_str().expect("viewpointId");
-                Candidate { viewpoint_id: id.to_owned(), position_in_world: position(scene, id) }
-            })
-            .collect(),
-    }
-}
 
 /// Max abs differences per tensor name, over everything compared.
 #[derive(Default)]
@@ -124,116 +94,74 @@ fn compare_step(
     assert_eq!(ours.imag_masks.shape[1], 0);
 }
 
-/// Replays `scene[key]` (`"episode"` or `"batch"`) of one reference folder.
-fn replay(folder: &str, key: &str, diffs: &mut Diffs) -> Option<Vec<PolicyInputs>> {
-    let scene_path = shared_file(&format!("reference/{folder}/scene.json"))?;
-    let scene = read_json(&scene_path);
-    let file = scene[key]["file"].as_str().expect("file");
+/// Feeds the rollout driver DUET's recorded panorama embeddings and fused probabilities.
+struct Recorded<'a> {
+    st: &'a SafeTensors<'a>,
+    has_objects: bool,
+}
+
+impl RolloutModel for Recorded<'_> {
+    type Error = GraphError;
+
+    fn panorama(&mut self, t: usize, _: &[Observation]) -> Result<StepPanorama, GraphError> {
+        let pano = f32s(self.st, &format!("t{t}.pano_embeds"));
+        let lens = |name: &str| i64s(self.st, &format!("t{t}.{name}")).data.iter().map(|&n| n as usize).collect();
+        let view_lens: Vec<usize> = lens("view_lens");
+        let obj_lens = if self.has_objects { lens("obj_lens") } else { vec![0; view_lens.len()] };
+        Ok(StepPanorama { embeds: HostTensor { shape: pano.shape, data: pano.data }, view_lens, obj_lens })
+    }
+
+    fn fused_probs(&mut self, t: usize, _: &PolicyInputs) -> Result<HostTensor<f32>, GraphError> {
+        let probs = f32s(self.st, &format!("t{t}.fused_probs"));
+        Ok(HostTensor { shape: probs.shape, data: probs.data })
+    }
+}
+
+/// The bytes of a recorded tensor file and its `json` metadata.
+fn tensor_file(folder: &str, file: &str) -> Option<(Vec<u8>, Value)> {
     let st_path = shared_file(&format!("reference/{folder}/{file}"))?;
     let bytes = std::fs::read(&st_path).expect("read safetensors");
     let (_, header) = SafeTensors::read_metadata(&bytes).expect("safetensors header");
     let meta_text = header.metadata().as_ref().and_then(|m| m.get("json")).expect("json metadata entry").clone();
     let meta: Value = serde_json::from_str(&meta_text).expect("metadata json");
+    Some((bytes, meta))
+}
+
+fn scene(folder: &str) -> Option<DuetScene> {
+    let scene_path = shared_file(&format!("reference/{folder}/scene.json"))?;
+    let text = std::fs::read_to_string(&scene_path).expect("read scene.json");
+    Some(DuetScene::from_json(&text).expect("parse scene.json"))
+}
+
+/// Replays the `kind` rollout of one reference folder with `sali_graph::duet_scene`.
+fn replay(folder: &str, kind: RolloutKind, diffs: &mut Diffs) -> Option<Vec<PolicyInputs>> {
+    let scene = scene(folder)?;
+    let rollout = scene.rollout(kind);
+    let (bytes, meta) = tensor_file(folder, &rollout.file)?;
     let st = SafeTensors::deserialize(&bytes).expect("safetensors");
-    let has_objects = scene["dataset"] == "reverie";
+    let has_objects = scene.has_objects();
 
-    let episodes: Vec<usize> = serde_json::from_value(scene[key]["episodes"].clone()).expect("episode list");
-    let steps = scene[key]["steps"].as_array().expect("steps");
-    let batch = episodes.len();
-    let obs_at = |t: usize, i: usize| observation(&scene, &steps[t]["obs"][i]);
-
-    let mut memories: Vec<HybridMemory> = (0..batch)
-        .map(|i| {
-            let ob = obs_at(0, i);
-            let mut m = HybridMemory::new(ob.viewpoint.clone(), MemoryConfig::default()).expect("memory");
-            m.update_graph(&ob).expect("update_graph");
-            m
-        })
-        .collect();
-    let mut ended = vec![false; batch];
-    let mut legs: Vec<Vec<Vec<String>>> = (0..batch).map(|i| vec![vec![obs_at(0, i).viewpoint]]).collect();
-    let mut all_inputs = Vec::new();
-
-    for t in 0..steps.len() {
+    let mut model = Recorded { st: &st, has_objects };
+    let record = teacher_forced_rollout(rollout, MemoryConfig::default(), &mut model).expect("rollout");
+    assert_eq!(record.inputs.len(), rollout.steps.len());
+    for (t, (inputs, step)) in record.inputs.iter().zip(&rollout.steps).enumerate() {
         let prefix = format!("t{t}.");
-        let pano = f32s(&st, &format!("{prefix}pano_embeds"));
-        let view_lens = i64s(&st, &format!("{prefix}view_lens"));
-        let obj_lens = has_objects.then(|| i64s(&st, &format!("{prefix}obj_lens")));
-        let (lp, dim) = (pano.shape[1], pano.shape[2]);
-        let obs: Vec<Observation> = (0..batch).map(|i| obs_at(t, i)).collect();
-        let tokens: Vec<PanoramaTokens<'_>> = (0..batch)
-            .map(|i| PanoramaTokens {
-                embeds: &pano.data[i * lp * dim..(i + 1) * lp * dim],
-                dim,
-                view_lens: view_lens.data[i] as usize,
-                obj_lens: obj_lens.as_ref().map_or(0, |o| o.data[i] as usize),
-            })
-            .collect();
-        for i in 0..batch {
-            if !ended[i] {
-                memories[i].record_step(t, &obs[i], &tokens[i]).expect("record_step");
-            }
-        }
-        let samples: Vec<SampleInput<'_>> = (0..batch)
-            .map(|i| SampleInput { memory: &memories[i], observation: &obs[i], panorama: tokens[i] })
-            .collect();
-        let inputs = build_policy_inputs(&samples).expect("policy inputs");
-        compare_step(diffs, &st, &meta, &prefix, &inputs, has_objects);
-
-        // The agent's side of the step: stop probabilities, the teacher's move, the graph update.
-        let probs = f32s(&st, &format!("{prefix}fused_probs"));
+        compare_step(diffs, &st, &meta, &prefix, inputs, has_objects);
+        // scene.json and the tensor file's metadata record the same teacher and node orders.
         let teacher: Vec<i64> =
             serde_json::from_value(meta[format!("{prefix}teacher_action")].clone()).expect("teacher");
-        let lg = probs.shape[1];
-        let mut just_ended = vec![false; batch];
-        for i in 0..batch {
-            if ended[i] {
-                assert_eq!(teacher[i], -100, "an ended sample has no teacher action");
-                continue;
-            }
-            let graph = memories[i].graph();
-            let cur = graph.node(&obs[i].viewpoint).expect("current node");
-            memories[i].record_stop_prob(cur, probs.data[i * lg]).expect("stop prob");
-            let graph = memories[i].graph();
-            if teacher[i] == 0 || inputs.no_vp_left[i] {
-                just_ended[i] = true;
-                let best = graph.best_stop_node().expect("a stop node");
-                if best != cur {
-                    legs[i].push(names(&memories[i], &graph.path(cur, best).expect("path")));
-                }
-            } else {
-                let target = inputs.gmap_vpids[i][teacher[i] as usize].as_deref().expect("teacher target");
-                let target = graph.node(target).expect("target node");
-                legs[i].push(names(&memories[i], &graph.path(cur, target).expect("path")));
-            }
-        }
-        if t + 1 < steps.len() {
-            for i in 0..batch {
-                if !ended[i] {
-                    let next = obs_at(t + 1, i);
-                    memories[i].update_graph(&next).expect("update_graph after move");
-                }
-            }
-        }
-        for i in 0..batch {
-            ended[i] |= just_ended[i];
-        }
-        all_inputs.push(inputs);
+        assert_eq!(step.teacher_actions, teacher, "{folder} {prefix}teacher_action");
+        assert_eq!(inputs.gmap_vpids, step.gmap_vpids, "{folder} {prefix}gmap_vpids (scene)");
+        assert_eq!(inputs.vp_cand_vpids, step.vp_cand_vpids, "{folder} {prefix}vp_cand_vpids (scene)");
     }
 
     // DUET's returned trajectories: each move appends FloydGraph's path to the target.
-    let expected_legs: Vec<Vec<Vec<String>>> = scene[key]["trajectory"]
-        .as_array()
-        .expect("trajectory")
-        .iter()
-        .map(|tr| serde_json::from_value(tr["path"].clone()).expect("path"))
-        .collect();
-    assert_eq!(legs, expected_legs, "{folder} {key}: trajectories");
-    Some(all_inputs)
-}
-
-fn names(memory: &HybridMemory, path: &[sali_graph::RealNodeId]) -> Vec<String> {
-    path.iter().map(|&n| memory.graph().viewpoint(n).expect("node").to_owned()).collect()
+    let expected_legs: Vec<Vec<Vec<String>>> = rollout.trajectories.iter().map(|tr| tr.path.clone()).collect();
+    assert_eq!(record.trajectories, expected_legs, "{folder} {}: trajectories", kind.key());
+    // The recorded stop probabilities are DUET's `details` (the same f32, through f64 and back).
+    let expected_stops: Vec<_> = rollout.trajectories.iter().map(|tr| tr.stop_probs.clone()).collect();
+    assert_eq!(record.stop_probs, expected_stops, "{folder} {}: stop probabilities", kind.key());
+    Some(record.inputs)
 }
 
 fn report(label: &str, diffs: &Diffs) {
@@ -245,7 +173,7 @@ fn report(label: &str, diffs: &Diffs) {
 #[test]
 fn r2r_episode_matches_duet() {
     let mut diffs = Diffs::default();
-    if replay("duet-small", "episode", &mut diffs).is_some() {
+    if replay("duet-small", RolloutKind::Episode, &mut diffs).is_some() {
         report("duet-small episode", &diffs);
     }
 }
@@ -253,7 +181,7 @@ fn r2r_episode_matches_duet() {
 #[test]
 fn r2r_batch_matches_duet() {
     let mut diffs = Diffs::default();
-    if replay("duet-small", "batch", &mut diffs).is_some() {
+    if replay("duet-small", RolloutKind::Batch, &mut diffs).is_some() {
         report("duet-small batch", &diffs);
     }
 }
@@ -261,7 +189,7 @@ fn r2r_batch_matches_duet() {
 #[test]
 fn reverie_episode_matches_duet() {
     let mut diffs = Diffs::default();
-    if replay("duet-small-reverie", "episode", &mut diffs).is_some() {
+    if replay("duet-small-reverie", RolloutKind::Episode, &mut diffs).is_some() {
         report("duet-small-reverie episode", &diffs);
     }
 }
@@ -269,7 +197,7 @@ fn reverie_episode_matches_duet() {
 #[test]
 fn reverie_batch_matches_duet() {
     let mut diffs = Diffs::default();
-    if replay("duet-small-reverie", "batch", &mut diffs).is_some() {
+    if replay("duet-small-reverie", RolloutKind::Batch, &mut diffs).is_some() {
         report("duet-small-reverie batch", &diffs);
     }
 }
@@ -279,25 +207,95 @@ fn reverie_batch_matches_duet() {
 fn step_file_matches_duet() {
     for folder in ["duet-small", "duet-small-reverie"] {
         let mut diffs = Diffs::default();
-        let Some(inputs) = replay(folder, "episode", &mut diffs) else {
+        let Some(inputs) = replay(folder, RolloutKind::Episode, &mut diffs) else {
             return;
         };
-        let Some(scene_path) = shared_file(&format!("reference/{folder}/scene.json")) else {
+        let Some(scene) = scene(folder) else {
             return;
         };
-        let scene = read_json(&scene_path);
-        let t = scene["step"]["from_episode_step"].as_u64().expect("step") as usize;
-        let Some(path) = shared_file(&format!("reference/{folder}/step.safetensors")) else {
+        let (file, t) = scene.step.clone().expect("scene.step");
+        let Some((bytes, meta)) = tensor_file(folder, &file) else {
             return;
         };
-        let bytes = std::fs::read(&path).expect("read step file");
-        let (_, header) = SafeTensors::read_metadata(&bytes).expect("header");
-        let meta: Value =
-            serde_json::from_str(header.metadata().as_ref().and_then(|m| m.get("json")).expect("json metadata"))
-                .expect("metadata json");
         let st = SafeTensors::deserialize(&bytes).expect("safetensors");
         let mut step_diffs = Diffs::default();
-        compare_step(&mut step_diffs, &st, &meta, "", &inputs[t], scene["dataset"] == "reverie");
+        compare_step(&mut step_diffs, &st, &meta, "", &inputs[t], scene.has_objects());
         report(&format!("{folder} step"), &step_diffs);
     }
+}
+
+/// A teacher action that does not lead where the scene's next observation is: the driver names the
+/// contradiction instead of silently replaying a different rollout.
+#[test]
+fn wrong_teacher_action_is_a_typed_error() {
+    let Some(scene) = scene("duet-small") else {
+        return;
+    };
+    let Some((bytes, _)) = tensor_file("duet-small", &scene.episode.file) else {
+        return;
+    };
+    let st = SafeTensors::deserialize(&bytes).expect("safetensors");
+    let mut rollout = scene.episode.clone();
+    // Step 0 at A: gmap [stop, A, B, D1]; the teacher goes to B (2). Send it to D1 instead.
+    assert_eq!(rollout.steps[0].teacher_actions, vec![2]);
+    rollout.steps[0].teacher_actions[0] = 3;
+    let err = teacher_forced_rollout(&rollout, MemoryConfig::default(), &mut Recorded { st: &st, has_objects: false })
+        .expect_err("a wrong teacher action must fail");
+    assert_eq!(
+        err,
+        GraphError::Scene {
+            item: "episode.steps[1].obs[0].viewpoint".into(),
+            reason: "`B`, but the teacher moved the agent to `D1`".into()
+        }
+    );
+    // An index past the map, and an action for an ended sample.
+    rollout.steps[0].teacher_actions[0] = 9;
+    let err = teacher_forced_rollout(&rollout, MemoryConfig::default(), &mut Recorded { st: &st, has_objects: false })
+        .expect_err("an index past the map must fail");
+    assert!(matches!(&err, GraphError::Scene { item, .. } if item == "episode.steps[0].teacher_action[0]"), "{err}");
+    let mut rollout = scene.batch.clone();
+    rollout.steps[2].teacher_actions[1] = 0;
+    let Some((bytes, _)) = tensor_file("duet-small", &rollout.file) else {
+        return;
+    };
+    let st = SafeTensors::deserialize(&bytes).expect("safetensors");
+    let err = teacher_forced_rollout(&rollout, MemoryConfig::default(), &mut Recorded { st: &st, has_objects: false })
+        .expect_err("an action for an ended sample must fail");
+    assert!(matches!(&err, GraphError::Scene { item, .. } if item == "batch.steps[2].teacher_action[1]"), "{err}");
+}
+
+/// Malformed scene files: a typed error naming the JSON item, never a panic.
+#[test]
+fn malformed_scene_names_the_item() {
+    let item_of = |text: &str| match DuetScene::from_json(text) {
+        Err(GraphError::Scene { item, .. }) => item,
+        other => panic!("expected a scene error, got {other:?}"),
+    };
+    assert_eq!(item_of("not json"), "scene.json");
+    assert_eq!(item_of("{}"), "dataset");
+    let Some(path) = shared_file("reference/duet-small/scene.json") else {
+        return;
+    };
+    let good: Value = serde_json::from_str(&std::fs::read_to_string(path).expect("read")).expect("json");
+    assert!(DuetScene::from_json(&good.to_string()).is_ok());
+    let broken = |edit: &dyn Fn(&mut Value)| {
+        let mut v = good.clone();
+        edit(&mut v);
+        item_of(&v.to_string())
+    };
+    assert_eq!(
+        broken(&|v| v["episode"]["steps"][1]["obs"][0]["heading"] = "east".into()),
+        "episode.steps[1].obs[0].heading"
+    );
+    assert_eq!(
+        broken(&|v| v["batch"]["steps"][0]["obs"][1]["candidates"][0]["viewpointId"] = "nowhere".into()),
+        "positions.nowhere"
+    );
+    assert_eq!(
+        broken(&|v| v["episode"]["steps"][2]["teacher_action"] = serde_json::json!([0, 1])),
+        "episode.steps[2].teacher_action"
+    );
+    assert_eq!(broken(&|v| v["positions"]["A"] = serde_json::json!([0.0, 1.0])), "positions.A");
+    assert_eq!(broken(&|v| v["step"]["from_episode_step"] = 7.into()), "step.from_episode_step");
+    assert_eq!(broken(&|v| v["batch"]["trajectory"] = serde_json::json!([])), "batch.trajectory");
 }

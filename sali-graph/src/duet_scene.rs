@@ -1,0 +1,505 @@
+//! DUET reference scenes (`shared/reference/duet-small*/scene.json`) and a teacher-forced rollout over them.
+//!
+//! [`DuetScene`] parses a scene file's text into typed observations, teacher actions and the trajectories DUET
+//! returned. [`teacher_forced_rollout`] then drives [`HybridMemory`] exactly as DUET's
+//! `GMapNavAgent.rollout` (`map_nav_src/r2r/agent.py`, cshizhe/VLN-DUET 93e8b23) does under
+//! `feedback = "teacher"`: per step `record_step` with the panorama embeddings, `build_policy_inputs`,
+//! the stop probability from the fused probabilities, the teacher's move (or, on stop, the move to the
+//! best stop node) and `update_graph`. The network is the caller's, behind [`RolloutModel`], so this
+//! crate stays free of any ML framework: a test can feed DUET's recorded tensors, the policy its own.
+
+use std::collections::BTreeMap;
+
+use serde_json::Value;
+
+use crate::error::{GraphError, Result};
+use crate::graph_map::RealNodeId;
+use crate::inputs::{PolicyInputs, SampleInput, build_policy_inputs};
+use crate::memory::{HybridMemory, MemoryConfig};
+use crate::observation::{Candidate, Observation, PanoramaTokens};
+use crate::tensor::HostTensor;
+
+/// `teacher_action` of a sample that has already ended (DUET's ignore index).
+pub const TEACHER_ENDED: i64 = -100;
+
+/// Which recorded rollout of a scene.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum RolloutKind {
+    /// `scene.episode`: one sample (B = 1).
+    Episode,
+    /// `scene.batch`: several samples rolled out together, with DUET's padding.
+    Batch,
+}
+
+impl RolloutKind {
+    /// Both, in the order the reference folders list them.
+    pub const ALL: [RolloutKind; 2] = [RolloutKind::Episode, RolloutKind::Batch];
+
+    /// The key in `scene.json` (`"episode"` / `"batch"`).
+    pub fn key(self) -> &'static str {
+        match self {
+            RolloutKind::Episode => "episode",
+            RolloutKind::Batch => "batch",
+        }
+    }
+}
+
+/// One step of a recorded rollout: what every sample observed and what the teacher chose.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SceneStep {
+    /// Per sample, the observation the agent saw (ended samples included: DUET keeps feeding them).
+    pub observations: Vec<Observation>,
+    /// Per sample, the gmap index the teacher chose: 0 = stop, [`TEACHER_ENDED`] = already ended.
+    pub teacher_actions: Vec<i64>,
+    /// Per sample, DUET's `gmap_vpids` (`None` = stop slot).
+    pub gmap_vpids: Vec<Vec<Option<String>>>,
+    /// Per sample, DUET's `vp_cand_vpids` (`None` = stop slot).
+    pub vp_cand_vpids: Vec<Vec<Option<String>>>,
+}
+
+/// What DUET returned for one sample.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SceneTrajectory {
+    /// `path`: a list of legs, each the FloydGraph path of one move (the first leg is the start).
+    pub path: Vec<Vec<String>>,
+    /// `details[vp].stop_prob` for every node the model was run at.
+    pub stop_probs: BTreeMap<String, f32>,
+}
+
+/// One recorded rollout (`scene.episode` or `scene.batch`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SceneRollout {
+    /// Which of the scene's rollouts this is (names the items in errors).
+    pub kind: RolloutKind,
+    /// The tensor file DUET's calls were recorded to (`episode.safetensors`, ...), relative to the scene.
+    pub file: String,
+    /// Indices into `scene.episodes`, one per sample.
+    pub episodes: Vec<usize>,
+    /// The steps, in order.
+    pub steps: Vec<SceneStep>,
+    /// DUET's returned trajectory per sample.
+    pub trajectories: Vec<SceneTrajectory>,
+}
+
+impl SceneRollout {
+    /// Number of samples.
+    pub fn batch(&self) -> usize {
+        self.episodes.len()
+    }
+}
+
+/// A DUET reference scene: the dataset flavour and its recorded rollouts.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DuetScene {
+    /// `"r2r"` or `"reverie"`.
+    pub dataset: String,
+    /// The single-episode rollout.
+    pub episode: SceneRollout,
+    /// The batched rollout.
+    pub batch: SceneRollout,
+    /// `step.file` and `step.from_episode_step`: the single-step file is that episode step, unprefixed.
+    pub step: Option<(String, usize)>,
+}
+
+impl DuetScene {
+    /// Parses the text of a `scene.json` (the caller reads the file: this crate does no IO).
+    pub fn from_json(text: &str) -> Result<Self> {
+        let root: Value = serde_json::from_str(text).map_err(|e| scene_err("scene.json", e.to_string()))?;
+        let dataset = str_at(&root, "", "dataset")?.to_owned();
+        let positions = Positions(field(&root, "", "positions")?);
+        let episode = parse_rollout(&root, &positions, RolloutKind::Episode)?;
+        let batch = parse_rollout(&root, &positions, RolloutKind::Batch)?;
+        let step = match root.get("step") {
+            None => None,
+            Some(s) => Some((
+                str_at(s, "step", "file")?.to_owned(),
+                usize_of(field(s, "step", "from_episode_step")?, "step.from_episode_step")?,
+            )),
+        };
+        if let Some((_, t)) = &step
+            && *t >= episode.steps.len()
+        {
+            return Err(scene_err(
+                "step.from_episode_step",
+                format!("{t} is past the episode's {} steps", episode.steps.len()),
+            ));
+        }
+        Ok(Self { dataset, episode, batch, step })
+    }
+
+    /// The rollout of `kind`.
+    pub fn rollout(&self, kind: RolloutKind) -> &SceneRollout {
+        match kind {
+            RolloutKind::Episode => &self.episode,
+            RolloutKind::Batch => &self.batch,
+        }
+    }
+
+    /// REVERIE scenes carry object tokens (`vp_obj_masks`, `obj_lens`).
+    pub fn has_objects(&self) -> bool {
+        self.dataset == "reverie"
+    }
+}
+
+/// The panorama encoder's output for one step of the batch.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepPanorama {
+    /// `[B, Lp, D]` `pano_embeds`; rows past `view_lens + obj_lens` are padding.
+    pub embeds: HostTensor<f32>,
+    /// Per sample, number of view tokens.
+    pub view_lens: Vec<usize>,
+    /// Per sample, number of object tokens (0 for R2R).
+    pub obj_lens: Vec<usize>,
+}
+
+/// The network side of a rollout, supplied by the caller (recorded tensors, or a policy).
+pub trait RolloutModel {
+    /// The caller's error; graph errors convert into it.
+    type Error: From<GraphError>;
+
+    /// Mode `panorama` at step `t` for every sample (ended ones too).
+    fn panorama(&mut self, t: usize, observations: &[Observation]) -> Result<StepPanorama, Self::Error>;
+
+    /// `softmax(fused_logits)` `[B, Lg]` of mode `navigation` on the inputs built at step `t`.
+    fn fused_probs(&mut self, t: usize, inputs: &PolicyInputs) -> Result<HostTensor<f32>, Self::Error>;
+}
+
+/// What a teacher-forced rollout produced.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RolloutRecord {
+    /// The policy inputs built at every step.
+    pub inputs: Vec<PolicyInputs>,
+    /// Per sample, the legs of DUET's `path` (start, each move's FloydGraph path).
+    pub trajectories: Vec<Vec<Vec<String>>>,
+    /// Per sample, the stop probability recorded at each node the model was run at (DUET's `details`).
+    pub stop_probs: Vec<BTreeMap<String, f32>>,
+}
+
+/// Replays `rollout` under teacher forcing, with node embeddings and stop probabilities from `model`.
+///
+/// Fails with [`GraphError::Scene`] when the scene contradicts the agent (a teacher action outside the
+/// map, an ended sample with an action, a next observation somewhere the agent did not move to).
+pub fn teacher_forced_rollout<M: RolloutModel>(
+    rollout: &SceneRollout,
+    config: MemoryConfig,
+    model: &mut M,
+) -> Result<RolloutRecord, M::Error> {
+    let batch = rollout.batch();
+    let key = rollout.kind.key();
+    let first = rollout.steps.first().ok_or_else(|| scene_err(format!("{key}.steps"), "no step recorded".into()))?;
+    if first.observations.len() != batch {
+        return Err(scene_err(
+            format!("{key}.steps[0].obs"),
+            format!("{} samples, expected {batch}", first.observations.len()),
+        )
+        .into());
+    }
+    let mut memories = Vec::with_capacity(batch);
+    for ob in &first.observations {
+        let mut m = HybridMemory::new(ob.viewpoint.clone(), config)?;
+        m.update_graph(ob)?;
+        memories.push(m);
+    }
+    let mut ended = vec![false; batch];
+    let mut legs: Vec<Vec<Vec<String>>> = first.observations.iter().map(|o| vec![vec![o.viewpoint.clone()]]).collect();
+    let mut all_inputs = Vec::with_capacity(rollout.steps.len());
+
+    for (t, step) in rollout.steps.iter().enumerate() {
+        // The fields are public, so a caller may have edited them since parsing.
+        if step.observations.len() != batch || step.teacher_actions.len() != batch {
+            return Err(scene_err(
+                format!("{key}.steps[{t}]"),
+                format!(
+                    "{} observations and {} teacher actions for {batch} samples",
+                    step.observations.len(),
+                    step.teacher_actions.len()
+                ),
+            )
+            .into());
+        }
+        let obs = &step.observations;
+        let pano = model.panorama(t, obs)?;
+        let tokens = panorama_tokens(t, &pano, obs)?;
+        for i in 0..batch {
+            // DUET stops updating an ended sample's graph but still runs the model on it.
+            if !ended[i] {
+                memories[i].record_step(t, &obs[i], &tokens[i])?;
+            }
+        }
+        let samples: Vec<SampleInput<'_>> = (0..batch)
+            .map(|i| SampleInput { memory: &memories[i], observation: &obs[i], panorama: tokens[i] })
+            .collect();
+        let inputs = build_policy_inputs(&samples)?;
+        let probs = model.fused_probs(t, &inputs)?;
+        let lg = inputs.gmap_masks.shape[1];
+        if probs.shape != [batch, lg] {
+            return Err(GraphError::DimensionMismatch {
+                what: "fused probabilities",
+                item: format!("step {t}"),
+                expected: batch * lg,
+                got: probs.data.len(),
+            }
+            .into());
+        }
+
+        // The agent's side: stop probability at the current node, then the teacher's move or the stop.
+        let mut just_ended = vec![false; batch];
+        let mut targets: Vec<Option<String>> = vec![None; batch];
+        for i in 0..batch {
+            let action = step.teacher_actions[i];
+            let item = || format!("{key}.steps[{t}].teacher_action[{i}]");
+            if ended[i] {
+                if action != TEACHER_ENDED {
+                    return Err(
+                        scene_err(item(), format!("{action} for a sample that has ended (expected -100)")).into()
+                    );
+                }
+                continue;
+            }
+            let memory = &mut memories[i];
+            let cur = memory.graph().node(&obs[i].viewpoint)?;
+            let stop_prob = probs.data[i * lg];
+            if !stop_prob.is_finite() {
+                return Err(GraphError::NonFinite { what: "stop probability", item: obs[i].viewpoint.clone() }.into());
+            }
+            memory.record_stop_prob(cur, stop_prob)?;
+            let graph = memory.graph();
+            if action == 0 || inputs.no_vp_left[i] {
+                just_ended[i] = true;
+                let best = graph.best_stop_node().ok_or_else(|| scene_err(item(), "no stop node".into()))?;
+                if best != cur {
+                    legs[i].push(names(memory, &graph.path(cur, best)?)?);
+                }
+            } else {
+                let slot =
+                    usize::try_from(action).ok().filter(|&k| k < inputs.gmap_vpids[i].len()).ok_or_else(|| {
+                        scene_err(item(), format!("{action} is not a gmap index (Lg = {})", inputs.gmap_vpids[i].len()))
+                    })?;
+                let vp = inputs.gmap_vpids[i][slot]
+                    .clone()
+                    .ok_or_else(|| scene_err(item(), "targets the stop slot".into()))?;
+                let target = graph.node(&vp)?;
+                legs[i].push(names(memory, &graph.path(cur, target)?)?);
+                targets[i] = Some(vp);
+            }
+        }
+        if let Some(next) = rollout.steps.get(t + 1) {
+            for i in 0..batch {
+                if ended[i] || just_ended[i] {
+                    continue;
+                }
+                let ob = &next.observations[i];
+                if targets[i].as_deref() != Some(ob.viewpoint.as_str()) {
+                    return Err(scene_err(
+                        format!("{key}.steps[{}].obs[{i}].viewpoint", t + 1),
+                        format!(
+                            "`{}`, but the teacher moved the agent to `{}`",
+                            ob.viewpoint,
+                            targets[i].as_deref().unwrap_or("?")
+                        ),
+                    )
+                    .into());
+                }
+                memories[i].update_graph(ob)?;
+            }
+        }
+        for i in 0..batch {
+            ended[i] |= just_ended[i];
+        }
+        all_inputs.push(inputs);
+    }
+
+    let stop_probs: Vec<BTreeMap<String, f32>> = memories
+        .iter()
+        .map(|m| {
+            let g = m.graph();
+            (0..g.len())
+                .filter_map(|k| Some((g.viewpoints()[k].clone(), g.stop_prob(RealNodeId(k))?)))
+                .collect::<BTreeMap<_, _>>()
+        })
+        .collect();
+    Ok(RolloutRecord { inputs: all_inputs, trajectories: legs, stop_probs })
+}
+
+fn panorama_tokens<'a>(t: usize, pano: &'a StepPanorama, obs: &[Observation]) -> Result<Vec<PanoramaTokens<'a>>> {
+    let batch = obs.len();
+    let bad = |reason: String| GraphError::BadPanorama { viewpoint: format!("step {t}"), reason };
+    let [b, lp, dim] = pano.embeds.shape[..] else {
+        return Err(bad(format!("embeddings of shape {:?}, expected [B, Lp, D]", pano.embeds.shape)));
+    };
+    if b != batch || pano.view_lens.len() != batch || pano.obj_lens.len() != batch {
+        return Err(bad(format!(
+            "{b} embedding rows, {} view_lens, {} obj_lens for {batch} samples",
+            pano.view_lens.len(),
+            pano.obj_lens.len()
+        )));
+    }
+    if pano.embeds.data.len() != b * lp * dim {
+        return Err(bad(format!("{} values for shape {:?}", pano.embeds.data.len(), pano.embeds.shape)));
+    }
+    Ok((0..batch)
+        .map(|i| PanoramaTokens {
+            embeds: &pano.embeds.data[i * lp * dim..(i + 1) * lp * dim],
+            dim,
+            view_lens: pano.view_lens[i],
+            obj_lens: pano.obj_lens[i],
+        })
+        .collect())
+}
+
+fn names(memory: &HybridMemory, path: &[RealNodeId]) -> Result<Vec<String>> {
+    path.iter().map(|&n| memory.graph().viewpoint(n).map(str::to_owned)).collect()
+}
+
+fn scene_err(item: impl Into<String>, reason: String) -> GraphError {
+    GraphError::Scene { item: item.into(), reason }
+}
+
+fn join(at: &str, key: &str) -> String {
+    if at.is_empty() { key.to_owned() } else { format!("{at}.{key}") }
+}
+
+fn field<'a>(v: &'a Value, at: &str, key: &str) -> Result<&'a Value> {
+    v.get(key).ok_or_else(|| scene_err(join(at, key), "missing".into()))
+}
+
+fn str_at<'a>(v: &'a Value, at: &str, key: &str) -> Result<&'a str> {
+    field(v, at, key)?.as_str().ok_or_else(|| scene_err(join(at, key), "not a string".into()))
+}
+
+fn f64_at(v: &Value, at: &str, key: &str) -> Result<f64> {
+    field(v, at, key)?.as_f64().ok_or_else(|| scene_err(join(at, key), "not a number".into()))
+}
+
+fn array<'a>(v: &'a Value, item: &str) -> Result<&'a [Value]> {
+    v.as_array().map(Vec::as_slice).ok_or_else(|| scene_err(item, "not a list".into()))
+}
+
+fn usize_of(v: &Value, item: &str) -> Result<usize> {
+    v.as_u64().and_then(|n| usize::try_from(n).ok()).ok_or_else(|| scene_err(item, "not a non-negative integer".into()))
+}
+
+/// `scene.positions`: viewpoint id -> `[x, y, z]`.
+struct Positions<'a>(&'a Value);
+
+impl Positions<'_> {
+    fn get(&self, vp: &str) -> Result<[f64; 3]> {
+        let item = format!("positions.{vp}");
+        let p = self.0.get(vp).ok_or_else(|| scene_err(item.clone(), "no position for this viewpoint".into()))?;
+        let p = array(p, &item)?;
+        if p.len() != 3 {
+            return Err(scene_err(item, format!("{} coordinates, expected 3", p.len())));
+        }
+        let mut out = [0.0; 3];
+        for (k, v) in p.iter().enumerate() {
+            out[k] = v.as_f64().ok_or_else(|| scene_err(format!("{item}[{k}]"), "not a number".into()))?;
+        }
+        Ok(out)
+    }
+}
+
+fn parse_observation(ob: &Value, at: &str, positions: &Positions<'_>) -> Result<Observation> {
+    let viewpoint = str_at(ob, at, "viewpoint")?.to_owned();
+    let cands_at = join(at, "candidates");
+    let candidates = array(field(ob, at, "candidates")?, &cands_at)?
+        .iter()
+        .enumerate()
+        .map(|(j, c)| {
+            let id = str_at(c, &format!("{cands_at}[{j}]"), "viewpointId")?;
+            Ok(Candidate { viewpoint_id: id.to_owned(), position_in_world: positions.get(id)? })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok(Observation {
+        position_in_world: positions.get(&viewpoint)?,
+        heading: f64_at(ob, at, "heading")?,
+        elevation: f64_at(ob, at, "elevation")?,
+        viewpoint,
+        candidates,
+    })
+}
+
+fn id_lists(v: &Value, at: &str, key: &str, batch: usize) -> Result<Vec<Vec<Option<String>>>> {
+    let item = join(at, key);
+    let lists: Vec<Vec<Option<String>>> =
+        serde_json::from_value(field(v, at, key)?.clone()).map_err(|e| scene_err(item.clone(), e.to_string()))?;
+    if lists.len() != batch {
+        return Err(scene_err(item, format!("{} samples, expected {batch}", lists.len())));
+    }
+    Ok(lists)
+}
+
+fn parse_rollout(root: &Value, positions: &Positions<'_>, kind: RolloutKind) -> Result<SceneRollout> {
+    let key = kind.key();
+    let r = field(root, "", key)?;
+    let file = str_at(r, key, "file")?.to_owned();
+    let episodes_at = format!("{key}.episodes");
+    let episodes = array(field(r, key, "episodes")?, &episodes_at)?
+        .iter()
+        .enumerate()
+        .map(|(k, v)| usize_of(v, &format!("{episodes_at}[{k}]")))
+        .collect::<Result<Vec<_>>>()?;
+    let batch = episodes.len();
+    if batch == 0 {
+        return Err(scene_err(episodes_at, "no sample".into()));
+    }
+    let steps_at = format!("{key}.steps");
+    let steps = array(field(r, key, "steps")?, &steps_at)?
+        .iter()
+        .enumerate()
+        .map(|(t, s)| {
+            let at = format!("{steps_at}[{t}]");
+            let obs_at = format!("{at}.obs");
+            let obs = array(field(s, &at, "obs")?, &obs_at)?;
+            if obs.len() != batch {
+                return Err(scene_err(obs_at, format!("{} samples, expected {batch}", obs.len())));
+            }
+            let observations = obs
+                .iter()
+                .enumerate()
+                .map(|(i, ob)| parse_observation(ob, &format!("{obs_at}[{i}]"), positions))
+                .collect::<Result<Vec<_>>>()?;
+            let ta_at = format!("{at}.teacher_action");
+            let teacher_actions = array(field(s, &at, "teacher_action")?, &ta_at)?
+                .iter()
+                .enumerate()
+                .map(|(i, v)| v.as_i64().ok_or_else(|| scene_err(format!("{ta_at}[{i}]"), "not an integer".into())))
+                .collect::<Result<Vec<_>>>()?;
+            if teacher_actions.len() != batch {
+                return Err(scene_err(ta_at, format!("{} samples, expected {batch}", teacher_actions.len())));
+            }
+            Ok(SceneStep {
+                observations,
+                teacher_actions,
+                gmap_vpids: id_lists(s, &at, "gmap_vpids", batch)?,
+                vp_cand_vpids: id_lists(s, &at, "vp_cand_vpids", batch)?,
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    if steps.is_empty() {
+        return Err(scene_err(steps_at, "no step".into()));
+    }
+    let traj_at = format!("{key}.trajectory");
+    let trajectories = array(field(r, key, "trajectory")?, &traj_at)?
+        .iter()
+        .enumerate()
+        .map(|(i, tr)| {
+            let at = format!("{traj_at}[{i}]");
+            let path: Vec<Vec<String>> = serde_json::from_value(field(tr, &at, "path")?.clone())
+                .map_err(|e| scene_err(join(&at, "path"), e.to_string()))?;
+            let mut stop_probs = BTreeMap::new();
+            if let Some(details) = tr.get("details") {
+                let details_at = join(&at, "details");
+                let map = details.as_object().ok_or_else(|| scene_err(details_at.clone(), "not an object".into()))?;
+                for (vp, d) in map {
+                    let p = f64_at(d, &format!("{details_at}.{vp}"), "stop_prob")?;
+                    stop_probs.insert(vp.clone(), p as f32);
+                }
+            }
+            Ok(SceneTrajectory { path, stop_probs })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    if trajectories.len() != batch {
+        return Err(scene_err(traj_at, format!("{} samples, expected {batch}", trajectories.len())));
+    }
+    Ok(SceneRollout { kind, file, episodes, steps, trajectories })
+}
