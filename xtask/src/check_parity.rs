@@ -1,7 +1,9 @@
 //! `cargo xtask check-parity`: run the candle policy on a reference folder recorded from DUET and print
 //! the max abs difference per tensor; exits non-zero above tolerance.
 //!
-//! The logic is `sali_policy::parity`; this only parses flags, prints the table and sets the exit code.
+//! Two checks, one table: `sali_policy::parity` runs the model on the recorded inputs of every call, and
+//! [`crate::closed_loop`] replays the folder's `scene.json` with sali-graph building the navigation
+//! inputs from candle's own panorama embeddings (rows `closed-loop episode` / `closed-loop batch`).
 
 use std::path::PathBuf;
 
@@ -28,7 +30,8 @@ pub struct CheckParityArgs {
     pub logits_tol: f32,
 }
 
-/// Compare every recorded call; fail if any tensor is out of tolerance or its -inf pattern differs.
+/// Compare every recorded call and the closed loop; fail if any tensor is out of tolerance, its -inf
+/// pattern differs, or a node order or trajectory differs from DUET's.
 pub fn run(args: CheckParityArgs) -> anyhow::Result<()> {
     let cfg_path = args.reference.join("config.json");
     let cfg = Config::from_file(&cfg_path).with_context(|| format!("reading {}", cfg_path.display()))?;
@@ -36,8 +39,17 @@ pub fn run(args: CheckParityArgs) -> anyhow::Result<()> {
     let model = GlocalTextPathNavCMT::from_safetensors(&weights, &cfg, &Device::Cpu)
         .with_context(|| format!("loading {}", weights.display()))?;
     let tol = Tolerances { embeds: args.embeds_tol, logits: args.logits_tol };
-    let report = check_dir_with(&model, &args.reference, tol)
+    let mut report = check_dir_with(&model, &args.reference, tol)
         .with_context(|| format!("checking {}", args.reference.display()))?;
+    match crate::closed_loop::check(&model, &args.reference, tol) {
+        Ok(Some(rows)) => report.comparisons.extend(rows),
+        Ok(None) => eprintln!("no scene.json in {}: closed loop skipped", args.reference.display()),
+        Err(e) => {
+            // The recorded-input rows still help; the rollout error names the offending scene item.
+            println!("{report}");
+            return Err(e.context(format!("closed loop of {}", args.reference.display())));
+        }
+    }
     println!("{report}");
     println!(
         "max abs diff: embeds {:.3e}, logits {:.3e}",
@@ -47,6 +59,15 @@ pub fn run(args: CheckParityArgs) -> anyhow::Result<()> {
             .fold(0.0, f32::max),
         ["logits", "fuse_weights", "fused_probs"].iter().map(|s| report.max_diff(s)).fold(0.0, f32::max)
     );
+    let closed: Vec<_> = report.comparisons.iter().filter(|c| c.file.starts_with("closed-loop")).collect();
+    if !closed.is_empty() {
+        println!(
+            "closed loop: {} rows, max abs diff {:.3e}, {} failed",
+            closed.len(),
+            closed.iter().map(|c| c.max_abs_diff).fold(0.0, f32::max),
+            closed.iter().filter(|c| !c.passed()).count()
+        );
+    }
     if !report.passed() {
         bail!("parity failed for {}", args.reference.display());
     }

@@ -4,6 +4,7 @@
 
 mod bench_eval;
 mod check_parity;
+mod closed_loop;
 mod convert_duet;
 mod eval;
 mod gen_world;
