@@ -503,3 +503,104 @@ fn parse_rollout(root: &Value, positions: &Positions<'_>, kind: RolloutKind) -> 
     }
     Ok(SceneRollout { kind, file, episodes, steps, trajectories })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A three-node corridor A - B - C. Sample 0 goes A -> B, stops there and moves back to A (its best
+    /// stop probability; a leg is FloydGraph's path without its start); sample 1 stops at once and is
+    /// fed as ended afterwards.
+    const SCENE: &str = r#"{
+      "dataset": "r2r",
+      "positions": {"A": [0, 0, 0], "B": [0, 2, 0], "C": [0, 4, 0]},
+      "episode": {"file": "episode.safetensors", "episodes": [0], "steps": [
+          {"obs": [{"viewpoint": "A", "heading": 0, "elevation": 0, "candidates": [{"viewpointId": "B"}]}],
+           "teacher_action": [2], "gmap_vpids": [[null, "A", "B"]], "vp_cand_vpids": [[null, "B"]]},
+          {"obs": [{"viewpoint": "B", "heading": 0, "elevation": 0,
+                    "candidates": [{"viewpointId": "A"}, {"viewpointId": "C"}]}],
+           "teacher_action": [0], "gmap_vpids": [[null, "A", "B", "C"]], "vp_cand_vpids": [[null, "A", "C"]]}],
+        "trajectory": [{"path": [["A"], ["B"], ["A"]], "details": {"A": {"stop_prob": 0.5}, "B": {"stop_prob": 0.25}}}]},
+      "batch": {"file": "batch.safetensors", "episodes": [0, 1], "steps": [
+          {"obs": [{"viewpoint": "A", "heading": 0, "elevation": 0, "candidates": [{"viewpointId": "B"}]},
+                   {"viewpoint": "A", "heading": 0, "elevation": 0, "candidates": [{"viewpointId": "B"}]}],
+           "teacher_action": [2, 0], "gmap_vpids": [[null, "A", "B"], [null, "A", "B"]],
+           "vp_cand_vpids": [[null, "B"], [null, "B"]]},
+          {"obs": [{"viewpoint": "B", "heading": 0, "elevation": 0,
+                    "candidates": [{"viewpointId": "A"}, {"viewpointId": "C"}]},
+                   {"viewpoint": "A", "heading": 0, "elevation": 0, "candidates": [{"viewpointId": "B"}]}],
+           "teacher_action": [0, -100], "gmap_vpids": [[null, "A", "B", "C"], [null, "A", "B"]],
+           "vp_cand_vpids": [[null, "A", "C"], [null, "B"]]}],
+        "trajectory": [{"path": [["A"], ["B"], ["A"]]}, {"path": [["A"]]}]},
+      "step": {"file": "step.safetensors", "from_episode_step": 1}
+    }"#;
+
+    /// Two view tokens of width 2 per sample; the stop probability is 0.5 at step 0, 0.25 at step 1.
+    struct Fixed;
+
+    impl RolloutModel for Fixed {
+        type Error = GraphError;
+
+        fn panorama(&mut self, t: usize, obs: &[Observation]) -> Result<StepPanorama> {
+            let b = obs.len();
+            let data = (0..b * 4).map(|k| (t * 10 + k) as f32).collect();
+            Ok(StepPanorama {
+                embeds: HostTensor { shape: vec![b, 2, 2], data },
+                view_lens: vec![2; b],
+                obj_lens: vec![0; b],
+            })
+        }
+
+        fn fused_probs(&mut self, t: usize, inputs: &PolicyInputs) -> Result<HostTensor<f32>> {
+            let (b, lg) = (inputs.gmap_masks.shape[0], inputs.gmap_masks.shape[1]);
+            let mut probs = HostTensor::full(&[b, lg], 0.0);
+            for i in 0..b {
+                probs.data[i * lg] = if t == 0 { 0.5 } else { 0.25 };
+            }
+            Ok(probs)
+        }
+    }
+
+    #[test]
+    fn rollout_follows_the_teacher_then_moves_to_the_best_stop() {
+        let scene = DuetScene::from_json(SCENE).expect("scene");
+        for kind in RolloutKind::ALL {
+            let rollout = scene.rollout(kind);
+            let record = teacher_forced_rollout(rollout, MemoryConfig::default(), &mut Fixed).expect("rollout");
+            let paths: Vec<_> = rollout.trajectories.iter().map(|t| t.path.clone()).collect();
+            assert_eq!(record.trajectories, paths, "{}", kind.key());
+            for (t, (inputs, step)) in record.inputs.iter().zip(&rollout.steps).enumerate() {
+                assert_eq!(inputs.gmap_vpids, step.gmap_vpids, "{} step {t}", kind.key());
+                assert_eq!(inputs.vp_cand_vpids, step.vp_cand_vpids, "{} step {t}", kind.key());
+            }
+        }
+        let record = teacher_forced_rollout(&scene.episode, MemoryConfig::default(), &mut Fixed).expect("rollout");
+        assert_eq!(record.stop_probs[0], scene.episode.trajectories[0].stop_probs);
+        // B's embedding is the mean of step 1's two tokens [10, 11] and [12, 13] (DUET's visited-node rule).
+        assert_eq!(record.inputs[1].gmap_img_embeds.data[2 * 2..3 * 2], [11.0, 12.0]);
+        // The ended batch sample kept its graph: still only A and B at step 1.
+        let batch = teacher_forced_rollout(&scene.batch, MemoryConfig::default(), &mut Fixed).expect("rollout");
+        assert_eq!(batch.stop_probs[1].keys().collect::<Vec<_>>(), ["A"]);
+    }
+
+    #[test]
+    fn bad_model_outputs_are_typed_errors() {
+        struct Short;
+        impl RolloutModel for Short {
+            type Error = GraphError;
+            fn panorama(&mut self, _: usize, obs: &[Observation]) -> Result<StepPanorama> {
+                Fixed.panorama(0, obs)
+            }
+            fn fused_probs(&mut self, _: usize, _: &PolicyInputs) -> Result<HostTensor<f32>> {
+                Ok(HostTensor::full(&[1, 1], 0.5))
+            }
+        }
+        let scene = DuetScene::from_json(SCENE).expect("scene");
+        let err = teacher_forced_rollout(&scene.episode, MemoryConfig::default(), &mut Short).expect_err("short probs");
+        assert!(matches!(err, GraphError::DimensionMismatch { what: "fused probabilities", .. }), "{err}");
+        let mut rollout = scene.episode.clone();
+        rollout.steps[1].teacher_actions.clear();
+        let err = teacher_forced_rollout(&rollout, MemoryConfig::default(), &mut Fixed).expect_err("no action");
+        assert!(matches!(&err, GraphError::Scene { item, .. } if item == "episode.steps[1]"), "{err}");
+    }
+}
