@@ -177,6 +177,9 @@ pub struct RolloutRecord {
 
 /// Replays `rollout` under teacher forcing, with node embeddings and stop probabilities from `model`.
 ///
+/// The rollout is as long as the recorded one: DUET's forced stop at `max_action_len` is not modelled
+/// (every reference rollout ends with the teacher's stop).
+///
 /// Fails with [`GraphError::Scene`] when the scene contradicts the agent (a teacher action outside the
 /// map, an ended sample with an action, a next observation somewhere the agent did not move to).
 pub fn teacher_forced_rollout<M: RolloutModel>(
@@ -187,12 +190,19 @@ pub fn teacher_forced_rollout<M: RolloutModel>(
     let batch = rollout.batch();
     let key = rollout.kind.key();
     let first = rollout.steps.first().ok_or_else(|| scene_err(format!("{key}.steps"), "no step recorded".into()))?;
-    if first.observations.len() != batch {
-        return Err(scene_err(
-            format!("{key}.steps[0].obs"),
-            format!("{} samples, expected {batch}", first.observations.len()),
-        )
-        .into());
+    // The fields are public, so a caller may have edited them since parsing.
+    for (t, step) in rollout.steps.iter().enumerate() {
+        if step.observations.len() != batch || step.teacher_actions.len() != batch {
+            return Err(scene_err(
+                format!("{key}.steps[{t}]"),
+                format!(
+                    "{} observations and {} teacher actions for {batch} samples",
+                    step.observations.len(),
+                    step.teacher_actions.len()
+                ),
+            )
+            .into());
+        }
     }
     let mut memories = Vec::with_capacity(batch);
     for ob in &first.observations {
@@ -205,18 +215,6 @@ pub fn teacher_forced_rollout<M: RolloutModel>(
     let mut all_inputs = Vec::with_capacity(rollout.steps.len());
 
     for (t, step) in rollout.steps.iter().enumerate() {
-        // The fields are public, so a caller may have edited them since parsing.
-        if step.observations.len() != batch || step.teacher_actions.len() != batch {
-            return Err(scene_err(
-                format!("{key}.steps[{t}]"),
-                format!(
-                    "{} observations and {} teacher actions for {batch} samples",
-                    step.observations.len(),
-                    step.teacher_actions.len()
-                ),
-            )
-            .into());
-        }
         let obs = &step.observations;
         let pano = model.panorama(t, obs)?;
         let tokens = panorama_tokens(t, &pano, obs)?;
