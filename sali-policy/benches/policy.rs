@@ -35,7 +35,7 @@ fn kernel(c: &mut Criterion) {
     let weights: Vec<PackedWeight> = (0..layers)
         .map(|l| {
             let w: Vec<f32> = (0..out_dim * in_dim).map(|i| ((i * 7 + l) % 13) as f32 * 0.01 - 0.06).collect();
-            PackedWeight::pack(&w, out_dim, in_dim)
+            PackedWeight::pack(&w, out_dim, in_dim).expect("pack")
         })
         .collect();
     let bias = vec![0.1f32; out_dim];
@@ -47,7 +47,9 @@ fn kernel(c: &mut Criterion) {
         g.bench_function(format!("rows_{rows}"), |b| {
             b.iter(|| {
                 for w in &weights {
-                    std::hint::black_box(w.forward(&x[..rows * in_dim], rows, &bias, Activation::Identity));
+                    std::hint::black_box(
+                        w.forward(&x[..rows * in_dim], rows, &bias, Activation::Identity).expect("forward"),
+                    );
                 }
             })
         });

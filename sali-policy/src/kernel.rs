@@ -9,6 +9,8 @@ use std::sync::Arc;
 
 use candle_core::{CpuStorage, CustomOp1, Layout, Shape};
 use pulp::{Arch, Simd, WithSimd};
+
+use crate::error::{Result, input_err};
 use rayon::prelude::*;
 
 /// Output columns per panel: four AVX-512 vectors, the register tile's width.
@@ -37,9 +39,12 @@ pub struct PackedWeight {
 }
 
 impl PackedWeight {
-    /// Pack a row-major `[out_dim, in_dim]` weight.
-    pub fn pack(w: &[f32], out_dim: usize, in_dim: usize) -> Self {
-        debug_assert_eq!(w.len(), out_dim * in_dim);
+    /// Pack a row-major `[out_dim, in_dim]` weight; a buffer of another length is an error.
+    pub fn pack(w: &[f32], out_dim: usize, in_dim: usize) -> Result<Self> {
+        if w.len() != out_dim * in_dim {
+            let found = w.len();
+            return Err(input_err("Linear weight", format!("{found} values for [{out_dim}, {in_dim}]")));
+        }
         let n_panels = out_dim.div_ceil(PANEL);
         let mut panels = vec![0.0f32; n_panels * in_dim * PANEL];
         for (n, row) in w.chunks_exact(in_dim.max(1)).take(out_dim).enumerate() {
@@ -49,7 +54,7 @@ impl PackedWeight {
                 panel[k * PANEL + c] = v;
             }
         }
-        Self { out_dim, in_dim, panels }
+        Ok(Self { out_dim, in_dim, panels })
     }
 
     /// Rows of `W` (output features).
@@ -63,15 +68,21 @@ impl PackedWeight {
     }
 
     /// `y [rows, out] = act(x [rows, in] · W^T + b)` for row-major `x`; one task per panel.
-    pub fn forward(&self, x: &[f32], rows: usize, bias: &[f32], act: Activation) -> Vec<f32> {
-        self.forward_on(Arch::new(), x, rows, bias, act)
+    /// `x` must hold `rows * in_dim` values and `bias` `out_dim`; anything else is an error.
+    pub fn forward(&self, x: &[f32], rows: usize, bias: &[f32], act: Activation) -> Result<Vec<f32>> {
+        if x.len() != rows * self.in_dim {
+            let found = x.len();
+            return Err(input_err("Linear input", format!("{found} values for [{rows}, {}]", self.in_dim)));
+        }
+        if bias.len() != self.out_dim {
+            return Err(input_err("Linear bias", format!("{} values for [{}]", bias.len(), self.out_dim)));
+        }
+        Ok(self.forward_on(Arch::new(), x, rows, bias, act))
     }
 
     /// [`Self::forward`] on a chosen instruction set (tests pin each one against the others).
     fn forward_on(&self, arch: Arch, x: &[f32], rows: usize, bias: &[f32], act: Activation) -> Vec<f32> {
         let (in_dim, out_dim) = (self.in_dim, self.out_dim);
-        debug_assert_eq!(x.len(), rows * in_dim);
-        debug_assert_eq!(bias.len(), out_dim);
         let mut y = vec![0.0f32; rows * out_dim];
         if rows == 0 || out_dim == 0 {
             return y;
@@ -108,9 +119,9 @@ pub struct PackedLinear {
 
 impl PackedLinear {
     /// From a row-major `[out, in]` weight and its `[out]` bias.
-    pub fn new(weight: &[f32], bias: &[f32], in_dim: usize) -> Self {
-        let weight = Arc::new(PackedWeight::pack(weight, bias.len(), in_dim));
-        Self { weight, bias: bias.into(), act: Activation::Identity }
+    pub fn new(weight: &[f32], bias: &[f32], in_dim: usize) -> Result<Self> {
+        let weight = Arc::new(PackedWeight::pack(weight, bias.len(), in_dim)?);
+        Ok(Self { weight, bias: bias.into(), act: Activation::Identity })
     }
 
     /// The same weights with another activation (shares the packed panels).
@@ -138,7 +149,7 @@ impl CustomOp1 for PackedLinear {
         let Some((start, end)) = layout.contiguous_offsets() else {
             candle_core::bail!("packed-linear-f32: non-contiguous input")
         };
-        let y = self.weight.forward(&data[start..end], rows, &self.bias, self.act);
+        let y = self.weight.forward(&data[start..end], rows, &self.bias, self.act).map_err(candle_core::Error::wrap)?;
         Ok((CpuStorage::F32(y), Shape::from((rows, self.weight.out_dim))))
     }
 }
@@ -281,7 +292,9 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     fn linear_rows(x: &[f32], w: &[f32], b: &[f32], rows: usize, in_dim: usize) -> Vec<f32> {
-        PackedWeight::pack(w, b.len(), in_dim).forward(x, rows, b, Activation::Identity)
+        PackedWeight::pack(w, b.len(), in_dim)
+            .and_then(|p| p.forward(x, rows, b, Activation::Identity))
+            .expect("kernel")
     }
 
     fn naive(x: &[f32], w: &[f32], b: &[f32], rows: usize, in_dim: usize) -> Vec<f64> {
@@ -325,9 +338,9 @@ mod tests {
         let x: Vec<f32> = (0..rows * in_dim).map(|_| rng.random_range(-1.0..1.0)).collect();
         let w: Vec<f32> = (0..out * in_dim).map(|_| rng.random_range(-1.0..1.0)).collect();
         let b: Vec<f32> = (0..out).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let packed = PackedWeight::pack(&w, out, in_dim);
+        let packed = PackedWeight::pack(&w, out, in_dim).expect("pack");
         for act in [Activation::Identity, Activation::GeluErf] {
-            let best = packed.forward(&x, rows, &b, act);
+            let best = packed.forward(&x, rows, &b, act).expect("best");
             let scalar = packed.forward_on(Arch::Scalar, &x, rows, &b, act);
             assert_eq!(best, scalar, "{act:?}");
             #[cfg(target_arch = "x86_64")]
@@ -335,7 +348,7 @@ mod tests {
                 assert_eq!(best, packed.forward_on(Arch::V3(v3), &x, rows, &b, act), "{act:?}");
             }
             // And a row alone gives the same bits as inside a batch.
-            let alone = packed.forward(&x[5 * in_dim..6 * in_dim], 1, &b, act);
+            let alone = packed.forward(&x[5 * in_dim..6 * in_dim], 1, &b, act).expect("alone");
             assert_eq!(alone[..], best[5 * out..6 * out], "{act:?}");
         }
     }
@@ -378,6 +391,17 @@ mod tests {
             let tail = (-x2).exp() / (x.abs() * std::f64::consts::PI.sqrt()) * (1.0 - 0.5 / x2 + 0.75 / (x2 * x2));
             (1.0 - tail).copysign(x)
         }
+    }
+
+    #[test]
+    fn wrong_lengths_are_typed_errors_naming_the_part() {
+        let err = PackedWeight::pack(&[1.0; 5], 2, 3).expect_err("5 values for [2, 3]");
+        assert!(err.to_string().contains("Linear weight"), "{err}");
+        let packed = PackedWeight::pack(&[1.0; 6], 2, 3).expect("pack");
+        let err = packed.forward(&[1.0; 5], 2, &[0.0; 2], Activation::Identity).expect_err("short x");
+        assert!(err.to_string().contains("Linear input") && err.to_string().contains("[2, 3]"), "{err}");
+        let err = packed.forward(&[1.0; 6], 2, &[0.0; 3], Activation::Identity).expect_err("long bias");
+        assert!(err.to_string().contains("Linear bias"), "{err}");
     }
 
     #[test]

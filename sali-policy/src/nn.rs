@@ -41,7 +41,7 @@ impl Linear {
             let in_dim = weight.dim(1)?;
             let w = weight.flatten_all()?.to_vec1::<f32>()?;
             let b = bias.to_vec1::<f32>()?;
-            LinearWeight::Packed(kernel::PackedLinear::new(&w, &b, in_dim))
+            LinearWeight::Packed(kernel::PackedLinear::new(&w, &b, in_dim)?)
         } else {
             LinearWeight::Dense(weight)
         };
