@@ -154,20 +154,57 @@ impl CustomOp1 for LayerNormF32 {
         if layout.shape().dims().last() != Some(&dim) {
             candle_core::bail!("layer-norm-f32: input {:?}, weight [{dim}]", layout.shape().dims())
         }
-        let mut out = Vec::with_capacity(end - start);
-        for row in data[start..end].chunks_exact(dim.max(1)) {
-            let n = row.len() as f64;
-            let mean = row.iter().map(|&v| f64::from(v)).sum::<f64>() / n;
-            let var = row.iter().map(|&v| (f64::from(v) - mean).powi(2)).sum::<f64>() / n;
-            let inv_std = 1.0 / (var + self.eps).sqrt();
-            out.extend(
-                row.iter()
-                    .zip(self.weight.iter().zip(self.bias.iter()))
-                    .map(|(&v, (&w, &b))| ((f64::from(v) - mean) * inv_std) as f32 * w + b),
-            );
-        }
+        let mut out = vec![0.0f32; end - start];
+        let op =
+            NormRows { x: &data[start..end], weight: &self.weight, bias: &self.bias, eps: self.eps, out: &mut out };
+        pulp::Arch::new().dispatch(op);
         Ok((CpuStorage::F32(out), layout.shape().clone()))
     }
+}
+
+/// The rows of one LayerNorm call, vectorised by `pulp` (8 f64 partial sums per pass, fixed order).
+struct NormRows<'a> {
+    x: &'a [f32],
+    weight: &'a [f32],
+    bias: &'a [f32],
+    eps: f64,
+    out: &'a mut [f32],
+}
+
+impl pulp::WithSimd for NormRows<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) -> Self::Output {
+        let NormRows { x, weight, bias, eps, out } = self;
+        let dim = weight.len();
+        if dim == 0 {
+            return;
+        }
+        let n = dim as f64;
+        for (row, out_row) in x.chunks_exact(dim).zip(out.chunks_exact_mut(dim)) {
+            let mean = lane_sum(row, |v| v) / n;
+            let var = lane_sum(row, |v| (v - mean) * (v - mean)) / n;
+            let inv_std = 1.0 / (var + eps).sqrt();
+            for (((o, &v), &w), &b) in out_row.iter_mut().zip(row).zip(weight).zip(bias) {
+                *o = ((f64::from(v) - mean) * inv_std) as f32 * w + b;
+            }
+        }
+    }
+}
+
+/// `sum f(x_i)` in f64 over 8 interleaved partial sums (vectorises; same order on every machine).
+#[inline(always)]
+fn lane_sum(row: &[f32], f: impl Fn(f64) -> f64) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let chunks = row.chunks_exact(8);
+    let tail: f64 = chunks.remainder().iter().map(|&v| f(f64::from(v))).sum();
+    for chunk in chunks {
+        for (a, &v) in acc.iter_mut().zip(chunk) {
+            *a += f(f64::from(v));
+        }
+    }
+    acc.iter().sum::<f64>() + tail
 }
 
 /// An embedding table `[rows, dim]`.
@@ -414,6 +451,32 @@ mod tests {
         let fused = lin.forward_gelu(&x).and_then(|t| Ok(t.to_vec2::<f32>()?)).expect("fused");
         let apart = lin.forward(&x).and_then(|y| gelu(&y)).and_then(|t| Ok(t.to_vec2::<f32>()?)).expect("apart");
         assert_eq!(fused, apart);
+    }
+
+    #[test]
+    fn fused_layer_norm_matches_the_candle_two_pass_form() {
+        let dev = Device::Cpu;
+        let dim = 77; // a tail after the 8-wide partial sums
+        let x = Tensor::from_vec(
+            (0..5 * dim).map(|i| ((i * 29) % 53) as f32 * 0.3 - 7.0).collect::<Vec<_>>(),
+            (5, dim),
+            &dev,
+        )
+        .expect("x");
+        let w = Tensor::from_vec((0..dim).map(|i| 1.0 + i as f32 * 0.01).collect::<Vec<_>>(), dim, &dev).expect("w");
+        let b = Tensor::from_vec((0..dim).map(|i| i as f32 * -0.02).collect::<Vec<_>>(), dim, &dev).expect("b");
+        let fused = LayerNormF32 {
+            weight: w.to_vec1::<f32>().expect("w").into(),
+            bias: b.to_vec1::<f32>().expect("b").into(),
+            eps: 1e-12,
+        };
+        let norm = LayerNorm { weight: w, bias: b, eps: 1e-12, fused: None };
+        let plain = norm.forward(&x).and_then(|t| Ok(t.to_vec2::<f32>()?)).expect("candle ops");
+        let ours = x.apply_op1_no_bwd(&fused).and_then(|t| t.to_vec2::<f32>()).expect("fused");
+        for (p, o) in plain.iter().flatten().zip(ours.iter().flatten()) {
+            assert!((p - o).abs() <= 2e-6 * (1.0 + p.abs()), "{p} vs {o}");
+        }
+        assert!(x.narrow(1, 0, 5).and_then(|t| t.apply_op1_no_bwd(&fused)).is_err(), "wrong width must fail");
     }
 
     #[test]
