@@ -318,10 +318,10 @@ impl PixelLocator {
     }
 }
 
-/// Points per [`PixelLocator::locate_batch`] call: its scratch arrays (≈ 50 B per point) stay in L1.
+/// Points per [`PixelLocator::locate_batch`] call: its scratch arrays (≈ 90 B per point, 23 KB) stay in L1.
 pub(crate) const LOCATE_BATCH: usize = 256;
 
-/// Scratch of [`PixelLocator::locate_batch`] (structure of arrays, ≈ 70 B per point): made once per run of
+/// Scratch of [`PixelLocator::locate_batch`] (structure of arrays, ≈ 90 B per point): made once per run of
 /// batches, since zeroing it per batch would cost as much as the work.
 #[derive(Debug, Clone)]
 pub(crate) struct LocateScratch {
@@ -394,8 +394,8 @@ impl PixelLocator {
     ///
     /// Bit-identical to [`Self::locate`]: the same guess tables and border tests, split into branch-free loops
     /// that the compiler vectorises (inside a `pulp` dispatch, with AVX2 / AVX-512). A guess that the two
-    /// border tests do not confirm at once (about 1 point in 30) is finished by the scalar loops of
-    /// [`Self::locate`] from the same guess, so both paths reach the same pixel.
+    /// border tests do not confirm at once (about 1 point in 65 in the benchmark scene) is finished by the
+    /// scalar loops of [`Self::locate`] from the same guess, so both paths reach the same pixel.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     // The negated comparisons are the exit conditions of `column`'s and `row`'s loops, NaN behaviour included.
@@ -491,7 +491,7 @@ impl PixelLocator {
             slow[i] = valid[i] & !(column_ok & row_ok);
             pixels[i] = if valid[i] { v * w32 + u } else { none };
         }
-        // Pass 4: finish the unconfirmed guesses (about 1 point in 30) with the scalar loops.
+        // Pass 4: finish the unconfirmed guesses (about 1 point in 65) with the scalar loops.
         for i in 0..n {
             if slow[i] {
                 pixels[i] = (self.row(cos_polar[i]) * w + self.column(qx[i], qy[i])) as u32;
