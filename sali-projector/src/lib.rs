@@ -47,11 +47,14 @@ pub use splat::{FrameKind, Guidance, History, MAX_POINTS_PER_TIER, Splatter, spl
 pub use synthetic::{Block, BoxRoom, RayHit};
 
 /// How much of the machine a call may use; both give bit-identical results.
+///
+/// The default is `Single`: after the SIMD passes the pipeline is bound by memory traffic, and on a
+/// 2-core machine rayon measured slower (256x512: 7.8 vs 5.9 ms; 512x1024: 44 vs 27 ms).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Threads {
     /// On the calling thread.
+    #[default]
     Single,
     /// On rayon's global pool.
-    #[default]
     Rayon,
 }

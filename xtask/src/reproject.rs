@@ -68,8 +68,8 @@ pub fn run(args: ReprojectArgs) -> anyhow::Result<()> {
         None => frame.size(),
     };
     let mut history = History::new(1);
-    history.push_frame(FrameKind::Real, &frame, Threads::Rayon)?;
-    let guidance = history.render(&tgt, &mut Splatter::new(size), Threads::Rayon)?;
+    history.push_frame(FrameKind::Real, &frame, Threads::default())?;
+    let guidance = history.render(&tgt, &mut Splatter::new(size), Threads::default())?;
     let written = write_guidance(&args.out, &guidance)
         .with_context(|| format!("writing the guidance to {}", args.out.display()))?;
     let valid = guidance.valid().iter().filter(|&&v| v).count();
