@@ -94,7 +94,9 @@ impl PackedWeight {
                 let panel = &self.panels[p * panel_len..(p + 1) * panel_len];
                 let bias = &bias[p * PANEL..((p + 1) * PANEL).min(out_dim)];
                 let mut out = vec![0.0f32; rows * PANEL];
-                arch.dispatch(PanelTask { x, in_dim, panel, bias, act, out: &mut out });
+                let rest = &self.panels[(p + 1) * panel_len..];
+                let after = &rest[..rest.len().min(K_BLOCK * PANEL)];
+                arch.dispatch(PanelTask { x, in_dim, panel, bias, act, after, out: &mut out });
                 out
             })
             .collect();
@@ -162,6 +164,8 @@ struct PanelTask<'a> {
     /// The panel's slice of the bias (shorter than 64 for the last panel).
     bias: &'a [f32],
     act: Activation,
+    /// The first block of whatever follows this panel in memory (the next panel), to prefetch.
+    after: &'a [f32],
     out: &'a mut [f32],
 }
 
@@ -170,7 +174,7 @@ impl WithSimd for PanelTask<'_> {
 
     #[inline(always)]
     fn with_simd<S: Simd>(self, simd: S) -> Self::Output {
-        let PanelTask { x, in_dim, panel, bias, act, out } = self;
+        let PanelTask { x, in_dim, panel, bias, act, after, out } = self;
         let rows = out.len() / PANEL;
         let tile_cols = TILE_VECS * S::F32_LANES;
         // Rows per tile: 6 x 4 accumulators fill AVX-512's 32 registers; narrower ISAs have 16.
@@ -180,6 +184,7 @@ impl WithSimd for PanelTask<'_> {
         for k0 in (0..in_dim).step_by(K_BLOCK) {
             let k1 = (k0 + K_BLOCK).min(in_dim);
             let block = Block { k0, k1, first: k0 == 0, panel: &panel[k0 * PANEL..k1 * PANEL] };
+            let next = if k1 < in_dim { &panel[k1 * PANEL..(k1 + K_BLOCK).min(in_dim) * PANEL] } else { after };
             for col0 in (0..PANEL).step_by(tile_cols) {
                 // Equal tiles (20 rows = 4 x 5, not 6 + 6 + 6 + 2): a short tile wastes its loads.
                 let n_tiles = rows.div_ceil(tile_rows);
@@ -188,13 +193,21 @@ impl WithSimd for PanelTask<'_> {
                     let r = (rows - m0) / (n_tiles - t);
                     let x_tile = &x[m0 * in_dim..(m0 + r) * in_dim];
                     let out_tile = &mut out[m0 * PANEL..(m0 + r) * PANEL];
+                    // Every tile asks for its share of the next block's cache lines, so the block
+                    // arrives in L2 while this one is multiplied.
+                    let ahead = if col0 == 0 {
+                        let lines = next.len() / 16;
+                        &next[t * lines / n_tiles * 16..(t + 1) * lines / n_tiles * 16]
+                    } else {
+                        &[]
+                    };
                     match r {
-                        6 => tile::<S, 6>(simd, x_tile, in_dim, &block, col0, out_tile),
-                        5 => tile::<S, 5>(simd, x_tile, in_dim, &block, col0, out_tile),
-                        4 => tile::<S, 4>(simd, x_tile, in_dim, &block, col0, out_tile),
-                        3 => tile::<S, 3>(simd, x_tile, in_dim, &block, col0, out_tile),
-                        2 => tile::<S, 2>(simd, x_tile, in_dim, &block, col0, out_tile),
-                        _ => tile::<S, 1>(simd, x_tile, in_dim, &block, col0, out_tile),
+                        6 => tile::<S, 6>(simd, x_tile, in_dim, &block, col0, ahead, out_tile),
+                        5 => tile::<S, 5>(simd, x_tile, in_dim, &block, col0, ahead, out_tile),
+                        4 => tile::<S, 4>(simd, x_tile, in_dim, &block, col0, ahead, out_tile),
+                        3 => tile::<S, 3>(simd, x_tile, in_dim, &block, col0, ahead, out_tile),
+                        2 => tile::<S, 2>(simd, x_tile, in_dim, &block, col0, ahead, out_tile),
+                        _ => tile::<S, 1>(simd, x_tile, in_dim, &block, col0, ahead, out_tile),
                     }
                     m0 += r;
                 }
@@ -253,7 +266,15 @@ struct Block<'a> {
 /// `R` rows x `TILE_VECS` vectors of outputs over one block of `k`: per `k`, `TILE_VECS` panel loads,
 /// `R` broadcasts and `R * TILE_VECS` FMAs; each output is one sequential FMA chain over `k`.
 #[inline(always)]
-fn tile<S: Simd, const R: usize>(simd: S, x: &[f32], in_dim: usize, block: &Block, col0: usize, out: &mut [f32]) {
+fn tile<S: Simd, const R: usize>(
+    simd: S,
+    x: &[f32],
+    in_dim: usize,
+    block: &Block,
+    col0: usize,
+    ahead: &[f32],
+    out: &mut [f32],
+) {
     let lanes = S::F32_LANES;
     let cols = col0..col0 + TILE_VECS * lanes;
     let zero = simd.splat_f32s(0.0);
@@ -267,7 +288,15 @@ fn tile<S: Simd, const R: usize>(simd: S, x: &[f32], in_dim: usize, block: &Bloc
         }
     }
     let x_rows: [&[f32]; R] = std::array::from_fn(|i| &x[i * in_dim + block.k0..i * in_dim + block.k1]);
+    let ahead_lines = ahead.len() / 16;
+    let lines_per_k = ahead_lines.div_ceil((block.k1 - block.k0).max(1));
     for (k, panel_row) in block.panel.chunks_exact(PANEL).enumerate() {
+        for j in 0..lines_per_k {
+            let line = k * lines_per_k + j;
+            if line < ahead_lines {
+                prefetch_l2(&ahead[line * 16..]);
+            }
+        }
         let (w, _) = S::as_simd_f32s(&panel_row[cols.clone()]);
         let w: [S::f32s; TILE_VECS] = std::array::from_fn(|j| w[j]);
         for (acc_i, x_row) in acc.iter_mut().zip(&x_rows) {
@@ -283,6 +312,20 @@ fn tile<S: Simd, const R: usize>(simd: S, x: &[f32], in_dim: usize, block: &Bloc
             *d = a;
         }
     }
+}
+
+/// Ask for the cache line holding `data[0]` to be brought into L2 (a hint; a no-op off x86-64).
+#[inline(always)]
+fn prefetch_l2(data: &[f32]) {
+    #[cfg(target_arch = "x86_64")]
+    #[allow(unsafe_code)]
+    // SAFETY: `prefetcht1` only hints the cache and cannot fault, whatever the address; it is
+    // `unsafe` only for its `sse` target feature, which every x86-64 CPU has.
+    unsafe {
+        core::arch::x86_64::_mm_prefetch::<{ core::arch::x86_64::_MM_HINT_T1 }>(data.as_ptr().cast());
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = data;
 }
 
 #[cfg(test)]
