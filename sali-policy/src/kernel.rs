@@ -2,16 +2,17 @@
 //!
 //! With so few rows, candle's `gemm` spends as long packing `W` into panels on every call as it does
 //! multiplying. Here `W` is packed into panels once, when the model loads, and each call streams
-//! the panels front to back through an outer-product register tile. SIMD comes from `pulp`'s runtime dispatch (AVX-512, AVX2+FMA or scalar), so there is no
-//! `unsafe` here and a machine without AVX-512 gets the same answer up to summation order.
+//! the panels front to back through an outer-product register tile, prefetching the next block into
+//! L2. SIMD comes from `pulp`'s runtime dispatch (AVX-512, AVX2+FMA or scalar); every instruction set
+//! gives the same bits. The only `unsafe` is the prefetch hint (`prefetch_l2`).
 
 use std::sync::Arc;
 
 use candle_core::{CpuStorage, CustomOp1, Layout, Shape};
 use pulp::{Arch, Simd, WithSimd};
+use rayon::prelude::*;
 
 use crate::error::{Result, input_err};
-use rayon::prelude::*;
 
 /// Output columns per panel: four AVX-512 vectors, the register tile's width.
 const PANEL: usize = 64;

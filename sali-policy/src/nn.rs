@@ -16,12 +16,13 @@ use crate::weights::{Init, Vb};
 #[derive(Debug, Clone)]
 pub struct Linear {
     weight: LinearWeight,
-    bias: Tensor,
 }
 
 #[derive(Debug, Clone)]
 enum LinearWeight {
-    Dense(Tensor),
+    /// `weight [out, in]` and `bias [out]` as loaded.
+    Dense { weight: Tensor, bias: Tensor },
+    /// Both repacked for the CPU kernel.
     Packed(kernel::PackedLinear),
 }
 
@@ -43,9 +44,9 @@ impl Linear {
             let b = bias.to_vec1::<f32>()?;
             LinearWeight::Packed(kernel::PackedLinear::new(&w, &b, in_dim)?)
         } else {
-            LinearWeight::Dense(weight)
+            LinearWeight::Dense { weight, bias }
         };
-        Ok(Self { weight, bias })
+        Ok(Self { weight })
     }
 
     /// Apply to `[.., in]`.
@@ -62,30 +63,28 @@ impl Linear {
         let dims = x.dims();
         let in_dim = dims.last().copied().unwrap_or(0);
         let rows = x.elem_count().checked_div(in_dim).unwrap_or(0);
-        let mut out_dims = dims.to_vec();
         let x2 = x.contiguous()?.reshape((rows, in_dim))?;
         let y = match &self.weight {
             LinearWeight::Packed(op) if x.dtype() == DType::F32 && x.device().is_cpu() => {
-                if let Some(last) = out_dims.last_mut() {
-                    *last = op.out_dim();
-                }
                 x2.apply_op1_no_bwd(&op.with_activation(act))?
             }
             LinearWeight::Packed(_) => {
                 let found = format!("{:?} on {:?}", x.dtype(), x.device().location());
                 return Err(input_err("Linear input", format!("f32 CPU weights applied to {found}")));
             }
-            LinearWeight::Dense(weight) => {
-                if let Some(last) = out_dims.last_mut() {
-                    *last = weight.dim(0)?;
-                }
-                let y = x2.matmul(&weight.t()?)?.broadcast_add(&self.bias)?;
+            LinearWeight::Dense { weight, bias } => {
+                let y = x2.matmul(&weight.t()?)?.broadcast_add(bias)?;
                 match act {
                     kernel::Activation::Identity => y,
                     kernel::Activation::GeluErf => gelu(&y)?,
                 }
             }
         };
+        // `[rows, out]` back to the input's leading dims.
+        let mut out_dims = dims.to_vec();
+        if let Some(last) = out_dims.last_mut() {
+            *last = y.dim(1)?;
+        }
         Ok(y.reshape(out_dims)?)
     }
 }
