@@ -6,7 +6,7 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::measurement::{Measurement, ValueFormatter, WallTime};
-use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use criterion::{BenchmarkGroup, BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use nalgebra::Point3;
 use sali_projector::{
     Block, BoxRoom, Channel, ChannelData, FrameKind, Guidance, History, PanoFrame, PanoPose, PanoSize, PointCloud,
@@ -69,6 +69,28 @@ impl Workspace {
     }
 }
 
+/// The two halves of a step on their own, single-threaded: unprojection into reused clouds, then the splat.
+fn bench_pieces<M: Measurement>(
+    group: &mut BenchmarkGroup<'_, M>,
+    ws: &mut Workspace,
+    frames: &[PanoFrame],
+    label: &str,
+) {
+    let mut clouds: Vec<PointCloud> = frames.iter().map(|f| f.unproject(Threads::Single)).collect();
+    group.bench_with_input(BenchmarkId::new("unproject_only/single", label), frames, |b, f| {
+        b.iter(|| {
+            for (frame, cloud) in f.iter().zip(clouds.iter_mut()) {
+                frame.unproject_into(Threads::Single, cloud);
+            }
+        })
+    });
+    let refs: Vec<&PointCloud> = clouds.iter().collect();
+    let (splatter, guidance) = (&mut ws.splatter, &mut ws.guidance);
+    group.bench_with_input(BenchmarkId::new("splat_only/single", label), &refs, |b, r| {
+        b.iter(|| splatter.splat_into(black_box(r), &[], &pose(TARGET), Threads::Single, guidance))
+    });
+}
+
 fn benches(c: &mut Criterion) {
     let mut group = c.benchmark_group("reproject_k2");
     group.sample_size(20).measurement_time(Duration::from_secs(6)).warm_up_time(Duration::from_secs(2));
@@ -89,19 +111,7 @@ fn benches(c: &mut Criterion) {
                 b.iter(|| ws.reproject(black_box(f), threads))
             });
         }
-        let mut clouds: Vec<PointCloud> = frames.iter().map(|f| f.unproject(Threads::Single)).collect();
-        group.bench_with_input(BenchmarkId::new("unproject_only/single", &label), &frames, |b, f| {
-            b.iter(|| {
-                for (frame, cloud) in f.iter().zip(clouds.iter_mut()) {
-                    frame.unproject_into(Threads::Single, cloud);
-                }
-            })
-        });
-        let refs: Vec<&PointCloud> = clouds.iter().collect();
-        let (splatter, guidance) = (&mut ws.splatter, &mut ws.guidance);
-        group.bench_with_input(BenchmarkId::new("splat_only/single", &label), &refs, |b, r| {
-            b.iter(|| splatter.splat_into(black_box(r), &[], &pose(TARGET), Threads::Single, guidance))
-        });
+        bench_pieces(&mut group, &mut ws, &frames, &label);
     }
     group.finish();
 
@@ -175,19 +185,7 @@ fn cpu_benches(c: &mut Criterion<ThreadCpu>) {
         group.bench_with_input(BenchmarkId::new("unproject+splat/single", &label), &frames, |b, f| {
             b.iter(|| ws.reproject(black_box(f), Threads::Single))
         });
-        let mut clouds: Vec<PointCloud> = frames.iter().map(|f| f.unproject(Threads::Single)).collect();
-        group.bench_with_input(BenchmarkId::new("unproject_only/single", &label), &frames, |b, f| {
-            b.iter(|| {
-                for (frame, cloud) in f.iter().zip(clouds.iter_mut()) {
-                    frame.unproject_into(Threads::Single, cloud);
-                }
-            })
-        });
-        let refs: Vec<&PointCloud> = clouds.iter().collect();
-        let (splatter, guidance) = (&mut ws.splatter, &mut ws.guidance);
-        group.bench_with_input(BenchmarkId::new("splat_only/single", &label), &refs, |b, r| {
-            b.iter(|| splatter.splat_into(black_box(r), &[], &pose(TARGET), Threads::Single, guidance))
-        });
+        bench_pieces(&mut group, &mut ws, &frames, &label);
     }
     group.finish();
 }
