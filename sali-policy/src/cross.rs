@@ -28,7 +28,7 @@ impl XLayer {
         Ok(Self {
             cross_att: Attention::load(vb.pp("visual_attention").pp("att"), d, d, h)?,
             cross_output: DenseResidual::load(vb.pp("visual_attention").pp("output"), d, d, eps)?,
-            self_att: Attention::load(vb.pp("visn_self_att").pp("self"), d, d, h)?,
+            self_att: Attention::load_self(vb.pp("visn_self_att").pp("self"), d, h)?,
             self_output: DenseResidual::load(vb.pp("visn_self_att").pp("output"), d, d, eps)?,
             inter: Intermediate::load(vb.pp("visn_inter"), d, cfg.intermediate_size)?,
             output: DenseResidual::load(vb.pp("visn_output"), cfg.intermediate_size, d, eps)?,
@@ -44,7 +44,7 @@ impl XLayer {
     pub fn forward(&self, x: &Tensor, text: &KeyValue, txt_mask: &Tensor, visn_mask: &Tensor) -> Result<Tensor> {
         let a = self.cross_att.forward_kv(x, text, Some(txt_mask))?;
         let x = self.cross_output.forward(&a, x)?;
-        let a = self.self_att.forward(&x, &x, Some(visn_mask))?;
+        let a = self.self_att.forward_self(&x, Some(visn_mask))?;
         let x = self.self_output.forward(&a, &x)?;
         let h = self.inter.forward(&x)?;
         self.output.forward(&h, &x)

@@ -58,6 +58,24 @@ impl PackedWeight {
         Ok(Self { out_dim, in_dim, panels })
     }
 
+    /// Pack `W^T` given row-major as `[in_dim, out_dim]` (a matrix used as the right-hand factor,
+    /// `y = x M`, as attention's values are); a buffer of another length is an error.
+    pub fn pack_transposed(w_t: &[f32], in_dim: usize, out_dim: usize) -> Result<Self> {
+        if w_t.len() != out_dim * in_dim {
+            let found = w_t.len();
+            return Err(input_err("Linear weight", format!("{found} values for [{in_dim}, {out_dim}]^T")));
+        }
+        let n_panels = out_dim.div_ceil(PANEL);
+        let mut panels = vec![0.0f32; n_panels * in_dim * PANEL];
+        for (k, row) in w_t.chunks_exact(out_dim.max(1)).take(in_dim).enumerate() {
+            for (p, part) in row.chunks(PANEL).enumerate() {
+                let at = p * in_dim * PANEL + k * PANEL;
+                panels[at..at + part.len()].copy_from_slice(part);
+            }
+        }
+        Ok(Self { out_dim, in_dim, panels })
+    }
+
     /// Rows of `W` (output features).
     pub fn out_dim(&self) -> usize {
         self.out_dim

@@ -72,7 +72,7 @@ impl BertLayer {
         let (d, eps) = (cfg.hidden_size, cfg.layer_norm_eps);
         let att = vb.pp("attention");
         Ok(Self {
-            self_attention: Attention::load(att.pp("self"), d, d, cfg.num_attention_heads)?,
+            self_attention: Attention::load_self(att.pp("self"), d, cfg.num_attention_heads)?,
             attention_output: DenseResidual::load(att.pp("output"), d, d, eps)?,
             intermediate: Intermediate::load(vb.pp("intermediate"), d, cfg.intermediate_size)?,
             output: DenseResidual::load(vb.pp("output"), cfg.intermediate_size, d, eps)?,
@@ -81,7 +81,7 @@ impl BertLayer {
 
     /// One layer with an additive `[B, 1, 1, L]` mask.
     pub fn forward(&self, x: &Tensor, mask: &Tensor) -> Result<Tensor> {
-        let a = self.self_attention.forward(x, x, Some(mask))?;
+        let a = self.self_attention.forward_self(x, Some(mask))?;
         let a = self.attention_output.forward(&a, x)?;
         let h = self.intermediate.forward(&a)?;
         self.output.forward(&h, &a)

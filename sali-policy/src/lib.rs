@@ -15,6 +15,7 @@
 //! # Ok::<(), sali_policy::PolicyError>(())
 //! ```
 
+pub mod attention;
 pub mod checkpoint;
 pub mod config;
 pub mod cross;

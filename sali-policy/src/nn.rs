@@ -238,22 +238,34 @@ impl Embedding {
     }
 }
 
-/// `[B, L, D] -> [B, H, L, dh]`, contiguous for the matmuls.
+/// `[B, L, D] -> [B, H, L, dh]` as a strided view (no copy; [`attend`] reads any layout).
 pub fn split_heads(x: &Tensor, heads: usize) -> Result<Tensor> {
     let (b, l, d) = x.dims3()?;
-    Ok(x.reshape((b, l, heads, d / heads))?.transpose(1, 2)?.contiguous()?)
+    Ok(x.reshape((b, l, heads, d / heads))?.transpose(1, 2)?)
+}
+
+/// Part `part` (0 q, 1 k, 2 v) of a fused `[B, L, 3D]` projection as a `[B, H, L, dh]` view.
+pub fn split_fused_heads(qkv: &Tensor, part: usize, heads: usize) -> Result<Tensor> {
+    let (b, l, d3) = qkv.dims3()?;
+    let dh = d3 / 3 / heads;
+    Ok(qkv.reshape((b, l, 3, heads, dh))?.narrow(2, part, 1)?.squeeze(2)?.transpose(1, 2)?)
 }
 
 /// `softmax(q k^T * scale + mask) v`, merged back to `[B, Lq, D]`.
 ///
 /// `q`, `k`, `v` are `[B, H, L, dh]`; `mask` is additive and broadcasts to `[B, H, Lq, Lk]`.
+/// f32 on the CPU runs [`crate::attention::attend_f32`]; other devices and dtypes use candle's ops.
 pub fn attend(q: &Tensor, k: &Tensor, v: &Tensor, mask: Option<&Tensor>, scale: f64) -> Result<Tensor> {
+    if let Some(ctx) = crate::attention::attend_f32(q, k, v, mask, scale)? {
+        return Ok(ctx);
+    }
+    let (q, k, v) = (q.contiguous()?, k.contiguous()?, v.contiguous()?);
     let mut scores = (q.matmul(&k.t()?)? * scale)?;
     if let Some(mask) = mask {
         scores = scores.broadcast_add(mask)?;
     }
     let probs = candle_nn::ops::softmax_last_dim(&scores)?;
-    let ctx = probs.matmul(v)?;
+    let ctx = probs.matmul(&v)?;
     let (b, h, l, dh) = ctx.dims4()?;
     Ok(ctx.transpose(1, 2)?.contiguous()?.reshape((b, l, h * dh))?)
 }
@@ -270,36 +282,65 @@ pub struct KeyValue {
 /// BERT attention projections (`query`, `key`, `value`), DUET's `BertSelfAttention` / `BertOutAttention`.
 #[derive(Debug, Clone)]
 pub struct Attention {
-    query: Linear,
-    key: Linear,
-    value: Linear,
+    proj: Projections,
     heads: usize,
     scale: f64,
 }
 
+/// Cross-attention keeps the three projections apart (keys and values come from another input);
+/// self-attention stacks them into one `[3D, D]` Linear, one kernel call instead of three.
+#[derive(Debug, Clone)]
+enum Projections {
+    Separate { query: Linear, key: Linear, value: Linear },
+    Fused(Linear),
+}
+
 impl Attention {
-    /// Load `{query,key,value}.{weight,bias}`; `ctx_dim` is the width of the key/value input.
+    /// Load `{query,key,value}.{weight,bias}` for cross-attention; `ctx_dim` is the key/value input width.
     pub fn load(vb: Vb, hidden: usize, ctx_dim: usize, heads: usize) -> Result<Self> {
-        Ok(Self {
+        let proj = Projections::Separate {
             query: Linear::load(vb.pp("query"), hidden, hidden)?,
             key: Linear::load(vb.pp("key"), ctx_dim, hidden)?,
             value: Linear::load(vb.pp("value"), ctx_dim, hidden)?,
-            heads,
-            scale: 1.0 / ((hidden / heads) as f64).sqrt(),
-        })
+        };
+        Ok(Self { proj, heads, scale: 1.0 / ((hidden / heads) as f64).sqrt() })
+    }
+
+    /// Load the same keys for self-attention, stacked into one projection (same numbers: each output
+    /// column is its own dot product).
+    pub fn load_self(vb: Vb, hidden: usize, heads: usize) -> Result<Self> {
+        let part = |name: &str| -> Result<(Tensor, Tensor)> {
+            let vb = vb.pp(name);
+            Ok((vb.get(&[hidden, hidden], "weight", Init::Normal)?, vb.get(&[hidden], "bias", Init::Zeros)?))
+        };
+        let ((wq, bq), (wk, bk), (wv, bv)) = (part("query")?, part("key")?, part("value")?);
+        let qkv = Linear::from_parts(Tensor::cat(&[wq, wk, wv], 0)?, Tensor::cat(&[bq, bk, bv], 0)?)?;
+        Ok(Self { proj: Projections::Fused(qkv), heads, scale: 1.0 / ((hidden / heads) as f64).sqrt() })
     }
 
     /// Project a context once (cacheable when the context is fixed).
     pub fn key_value(&self, ctx: &Tensor) -> Result<KeyValue> {
-        Ok(KeyValue {
-            key: split_heads(&self.key.forward(ctx)?, self.heads)?,
-            value: split_heads(&self.value.forward(ctx)?, self.heads)?,
-        })
+        match &self.proj {
+            Projections::Separate { key, value, .. } => Ok(KeyValue {
+                key: split_heads(&key.forward(ctx)?, self.heads)?,
+                value: split_heads(&value.forward(ctx)?, self.heads)?,
+            }),
+            Projections::Fused(qkv) => {
+                let qkv = qkv.forward(ctx)?;
+                Ok(KeyValue {
+                    key: split_fused_heads(&qkv, 1, self.heads)?,
+                    value: split_fused_heads(&qkv, 2, self.heads)?,
+                })
+            }
+        }
     }
 
     /// Attend from `x` to a projected context.
     pub fn forward_kv(&self, x: &Tensor, kv: &KeyValue, mask: Option<&Tensor>) -> Result<Tensor> {
-        let q = split_heads(&self.query.forward(x)?, self.heads)?;
+        let q = match &self.proj {
+            Projections::Separate { query, .. } => split_heads(&query.forward(x)?, self.heads)?,
+            Projections::Fused(qkv) => split_fused_heads(&qkv.forward(x)?, 0, self.heads)?,
+        };
         attend(&q, &kv.key, &kv.value, mask, self.scale)
     }
 
@@ -307,6 +348,18 @@ impl Attention {
     pub fn forward(&self, x: &Tensor, ctx: &Tensor, mask: Option<&Tensor>) -> Result<Tensor> {
         let kv = self.key_value(ctx)?;
         self.forward_kv(x, &kv, mask)
+    }
+
+    /// Attend from `x` to itself: one projection call when the projections are fused.
+    pub fn forward_self(&self, x: &Tensor, mask: Option<&Tensor>) -> Result<Tensor> {
+        match &self.proj {
+            Projections::Separate { .. } => self.forward(x, x, mask),
+            Projections::Fused(qkv) => {
+                let qkv = qkv.forward(x)?;
+                let [q, k, v] = [0, 1, 2].map(|part| split_fused_heads(&qkv, part, self.heads));
+                attend(&q?, &k?, &v?, mask, self.scale)
+            }
+        }
     }
 }
 

@@ -7,7 +7,7 @@ use candle_core::{DType, Tensor};
 
 use crate::config::Config;
 use crate::error::{Result, input_err};
-use crate::nn::{Embedding, LayerNorm, Linear, attend, split_heads};
+use crate::nn::{Embedding, LayerNorm, Linear, attend, split_fused_heads};
 use crate::weights::{Init, Vb};
 
 /// Inputs of mode `panorama`, with DUET's batch names. Masks and ids as in the reference files.
@@ -39,9 +39,8 @@ pub struct PanoramaOutputs {
 /// One `pano_encoder.layers.N`: torch `TransformerEncoderLayer` run pre-LN, erf GELU.
 #[derive(Debug, Clone)]
 struct PanoLayer {
-    q: Linear,
-    k: Linear,
-    v: Linear,
+    /// `self_attn.in_proj_*`: rows Wq, Wk, Wv, applied as one projection.
+    in_proj: Linear,
     out_proj: Linear,
     linear1: Linear,
     linear2: Linear,
@@ -54,15 +53,11 @@ impl PanoLayer {
     fn load(vb: Vb, cfg: &Config) -> Result<Self> {
         let d = cfg.hidden_size;
         let att = vb.pp("self_attn");
-        // Packed [3D, D]: rows Wq, Wk, Wv.
         let w = att.get(&[3 * d, d], "in_proj_weight", Init::Normal)?;
         let b = att.get(&[3 * d], "in_proj_bias", Init::Zeros)?;
-        let part = |i: usize| -> Result<Linear> { Linear::from_parts(w.narrow(0, i * d, d)?, b.narrow(0, i * d, d)?) };
         let eps = cfg.pano_layer_norm_eps;
         Ok(Self {
-            q: part(0)?,
-            k: part(1)?,
-            v: part(2)?,
+            in_proj: Linear::from_parts(w, b)?,
             out_proj: Linear::load(att.pp("out_proj"), d, d)?,
             linear1: Linear::load(vb.pp("linear1"), d, cfg.intermediate_size)?,
             linear2: Linear::load(vb.pp("linear2"), cfg.intermediate_size, d)?,
@@ -75,9 +70,9 @@ impl PanoLayer {
     /// `key_padding` is additive `[B, 1, 1, L]` with -inf at padding keys.
     fn forward(&self, x: &Tensor, key_padding: &Tensor) -> Result<Tensor> {
         let h = self.norm1.forward(x)?;
-        let q = split_heads(&self.q.forward(&h)?, self.heads)?;
-        let k = split_heads(&self.k.forward(&h)?, self.heads)?;
-        let v = split_heads(&self.v.forward(&h)?, self.heads)?;
+        let qkv = self.in_proj.forward(&h)?;
+        let [q, k, v] = [0, 1, 2].map(|part| split_fused_heads(&qkv, part, self.heads));
+        let (q, k, v) = (q?, k?, v?);
         let scale = 1.0 / ((q.dim(3)?) as f64).sqrt();
         let a = attend(&q, &k, &v, Some(key_padding), scale)?;
         let x = (x + self.out_proj.forward(&a)?)?;
