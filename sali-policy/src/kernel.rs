@@ -102,9 +102,8 @@ impl PackedWeight {
     /// [`Self::forward`] on a chosen instruction set (tests pin each one against the others).
     fn forward_on(&self, arch: Arch, x: &[f32], rows: usize, bias: &[f32], act: Activation) -> Vec<f32> {
         let (in_dim, out_dim) = (self.in_dim, self.out_dim);
-        let mut y = vec![0.0f32; rows * out_dim];
         if rows == 0 || out_dim == 0 {
-            return y;
+            return vec![0.0f32; rows * out_dim];
         }
         let panel_len = in_dim * PANEL;
         let tiles: Vec<Vec<f32>> = (0..out_dim.div_ceil(PANEL))
@@ -119,11 +118,12 @@ impl PackedWeight {
                 out
             })
             .collect();
-        for (p, out) in tiles.iter().enumerate() {
-            let n0 = p * PANEL;
-            let width = PANEL.min(out_dim - n0);
-            for (y_row, out_row) in y.chunks_exact_mut(out_dim).zip(out.chunks_exact(PANEL)) {
-                y_row[n0..n0 + width].copy_from_slice(&out_row[..width]);
+        // Row by row from the panels' outputs, straight into an unfilled buffer (no zeroing pass).
+        let mut y = Vec::with_capacity(rows * out_dim);
+        for m in 0..rows {
+            for (p, out) in tiles.iter().enumerate() {
+                let width = PANEL.min(out_dim - p * PANEL);
+                y.extend_from_slice(&out[m * PANEL..m * PANEL + width]);
             }
         }
         y
