@@ -145,17 +145,22 @@ impl WithSimd for Softmax<'_> {
     #[inline(always)]
     fn with_simd<S: Simd>(self, simd: S) {
         let Softmax { s, mask, lk, scale } = self;
-        for (i, row) in s.chunks_exact_mut(lk.max(1)).enumerate() {
-            match mask {
-                Some(m) => row.iter_mut().zip(&m[i * lk..(i + 1) * lk]).for_each(|(x, &mj)| *x = *x * scale + mj),
-                None => row.iter_mut().for_each(|x| *x *= scale),
-            }
+        let lk = lk.max(1);
+        match mask {
+            Some(m) => s.iter_mut().zip(m).for_each(|(x, &mj)| *x = *x * scale + mj),
+            None => s.iter_mut().for_each(|x| *x *= scale),
+        }
+        for row in s.chunks_exact_mut(lk) {
             let (vecs, tail) = S::as_simd_f32s(row);
             let vmax = vecs.iter().fold(simd.splat_f32s(f32::NEG_INFINITY), |m, &x| simd.max_f32s(m, x));
             let max = tail.iter().copied().fold(simd.reduce_max_f32s(vmax), f32::max);
             // All keys masked: torch's softmax gives NaN (x - max is -inf - -inf), and so does this.
             let max = if max == f32::NEG_INFINITY { f32::NAN } else { max };
-            row.iter_mut().for_each(|x| *x = exp_or_zero(*x - max));
+            row.iter_mut().for_each(|x| *x -= max);
+        }
+        // One flat pass over the whole [Lq, Lk] block: rows of 36 leave most of a vector as tail.
+        s.iter_mut().for_each(|x| *x = exp_or_zero(*x));
+        for row in s.chunks_exact_mut(lk) {
             let (vecs, tail) = S::as_simd_f32s(row);
             let vsum = vecs.iter().fold(simd.splat_f32s(0.0), |acc, &x| simd.add_f32s(acc, x));
             let sum = tail.iter().fold(simd.reduce_sum_f32s(vsum), |acc, &x| acc + x);
