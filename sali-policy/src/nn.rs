@@ -473,6 +473,33 @@ mod tests {
     use candle_core::Device;
 
     #[test]
+    fn fused_self_attention_gives_the_bits_of_separate_projections() {
+        // Same checkpoint keys, loaded apart (cross-attention style) and stacked (self-attention).
+        let dev = Device::Cpu;
+        let (d, heads) = (32, 4);
+        let mut map = std::collections::HashMap::new();
+        for name in ["query", "key", "value"] {
+            map.insert(format!("att.{name}.weight"), Tensor::randn(0f32, 0.2, (d, d), &dev).expect("w"));
+            map.insert(format!("att.{name}.bias"), Tensor::randn(0f32, 0.2, d, &dev).expect("b"));
+        }
+        let weights = crate::weights::Weights::from_tensors(map, &dev);
+        let separate = Attention::load(weights.root().pp("att"), d, d, heads).expect("separate");
+        let fused = Attention::load_self(weights.root().pp("att"), d, heads).expect("fused");
+        let x = Tensor::randn(0f32, 1.0, (2, 7, d), &dev).expect("x");
+        let mask = Tensor::zeros((2, 1, 1, 7), DType::F32, &dev).expect("mask");
+        let a = separate.forward(&x, &x, Some(&mask)).and_then(|t| Ok(t.flatten_all()?.to_vec1::<f32>()?));
+        let b = fused.forward_self(&x, Some(&mask)).and_then(|t| Ok(t.flatten_all()?.to_vec1::<f32>()?));
+        assert_eq!(a.expect("separate"), b.expect("fused"));
+        // The fused layer still serves a separate context (keys and values from its stacked projection).
+        let kv = fused.key_value(&x).expect("kv");
+        let c = fused.forward_kv(&x, &kv, Some(&mask)).and_then(|t| Ok(t.flatten_all()?.to_vec1::<f32>()?));
+        assert_eq!(
+            c.expect("kv path"),
+            fused.forward_self(&x, Some(&mask)).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap()
+        );
+    }
+
+    #[test]
     fn fast_gelu_matches_candles_f64_erf_gelu() {
         let xs: Vec<f32> = (-4000..=4000).map(|i| i as f32 * 0.0025).collect();
         let x = Tensor::from_vec(xs, 8001, &Device::Cpu).expect("x");
