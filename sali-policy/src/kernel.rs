@@ -42,37 +42,36 @@ pub struct PackedWeight {
 impl PackedWeight {
     /// Pack a row-major `[out_dim, in_dim]` weight; a buffer of another length is an error.
     pub fn pack(w: &[f32], out_dim: usize, in_dim: usize) -> Result<Self> {
-        if w.len() != out_dim * in_dim {
-            let found = w.len();
-            return Err(input_err("Linear weight", format!("{found} values for [{out_dim}, {in_dim}]")));
-        }
-        let n_panels = out_dim.div_ceil(PANEL);
-        let mut panels = vec![0.0f32; n_panels * in_dim * PANEL];
+        let mut packed = Self::zeroed(w.len(), out_dim, in_dim, format!("[{out_dim}, {in_dim}]"))?;
         for (n, row) in w.chunks_exact(in_dim.max(1)).take(out_dim).enumerate() {
             let (p, c) = (n / PANEL, n % PANEL);
-            let panel = &mut panels[p * in_dim * PANEL..(p + 1) * in_dim * PANEL];
+            let panel = &mut packed.panels[p * in_dim * PANEL..(p + 1) * in_dim * PANEL];
             for (k, &v) in row.iter().enumerate() {
                 panel[k * PANEL + c] = v;
             }
         }
-        Ok(Self { out_dim, in_dim, panels })
+        Ok(packed)
     }
 
     /// Pack `W^T` given row-major as `[in_dim, out_dim]` (a matrix used as the right-hand factor,
     /// `y = x M`, as attention's values are); a buffer of another length is an error.
     pub fn pack_transposed(w_t: &[f32], in_dim: usize, out_dim: usize) -> Result<Self> {
-        if w_t.len() != out_dim * in_dim {
-            let found = w_t.len();
-            return Err(input_err("Linear weight", format!("{found} values for [{in_dim}, {out_dim}]^T")));
-        }
-        let n_panels = out_dim.div_ceil(PANEL);
-        let mut panels = vec![0.0f32; n_panels * in_dim * PANEL];
+        let mut packed = Self::zeroed(w_t.len(), out_dim, in_dim, format!("[{in_dim}, {out_dim}]^T"))?;
         for (k, row) in w_t.chunks_exact(out_dim.max(1)).take(in_dim).enumerate() {
             for (p, part) in row.chunks(PANEL).enumerate() {
                 let at = p * in_dim * PANEL + k * PANEL;
-                panels[at..at + part.len()].copy_from_slice(part);
+                packed.panels[at..at + part.len()].copy_from_slice(part);
             }
         }
+        Ok(packed)
+    }
+
+    /// Zero panels for a weight given as `found` values, which must be `out_dim * in_dim`.
+    fn zeroed(found: usize, out_dim: usize, in_dim: usize, shape: String) -> Result<Self> {
+        if found != out_dim * in_dim {
+            return Err(input_err("Linear weight", format!("{found} values for {shape}")));
+        }
+        let panels = vec![0.0f32; out_dim.div_ceil(PANEL) * in_dim * PANEL];
         Ok(Self { out_dim, in_dim, panels })
     }
 
@@ -413,6 +412,19 @@ mod tests {
             let alone = packed.forward(&x[5 * in_dim..6 * in_dim], 1, &b, act).expect("alone");
             assert_eq!(alone[..], best[5 * out..6 * out], "{act:?}");
         }
+    }
+
+    #[test]
+    fn packing_the_transpose_gives_the_same_panels() {
+        let mut rng = ChaCha8Rng::seed_from_u64(13);
+        let (out, in_dim) = (70, 9);
+        let w: Vec<f32> = (0..out * in_dim).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let w_t: Vec<f32> = (0..in_dim * out).map(|i| w[(i % out) * in_dim + i / out]).collect();
+        let a = PackedWeight::pack(&w, out, in_dim).expect("pack");
+        let b = PackedWeight::pack_transposed(&w_t, in_dim, out).expect("pack_transposed");
+        assert_eq!((a.out_dim, a.in_dim, &a.panels), (b.out_dim, b.in_dim, &b.panels));
+        let err = PackedWeight::pack_transposed(&w_t[1..], in_dim, out).expect_err("one value short");
+        assert!(err.to_string().contains("[9, 70]^T"), "{err}");
     }
 
     #[test]
