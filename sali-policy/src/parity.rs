@@ -10,7 +10,7 @@ use candle_core::{DType, Device, Tensor};
 
 use crate::config::Config;
 use crate::error::{PolicyError, Result};
-use crate::model::GlocalTextPathNavCMT;
+use crate::model::{GlocalTextPathNavCMT, NavigationOutputs};
 use crate::reference::TensorFile;
 use crate::weights::Weights;
 
@@ -125,6 +125,50 @@ pub fn compare(ours: &Tensor, theirs: &Tensor, rows: Option<&Tensor>) -> Result<
     Ok((max, mismatches))
 }
 
+/// One of our tensors beside DUET's recording of it, compared over `rows` (an embedding's valid rows).
+#[derive(Debug, Clone)]
+pub struct Recorded<'a> {
+    /// Tensor name with its step prefix.
+    pub name: String,
+    /// Ours.
+    pub ours: &'a Tensor,
+    /// DUET's.
+    pub theirs: &'a Tensor,
+    /// `[B, L]` valid rows, for `[B, L, D]` embeddings.
+    pub rows: Option<&'a Tensor>,
+    /// Tolerance to apply.
+    pub tolerance: f32,
+}
+
+/// Navigation's outputs and `probs` (softmax of the fused logits) beside what DUET recorded under
+/// `prefix` in `file`, in the table's order; the embeddings count DUET's `gmap_masks` / `vp_masks` rows.
+/// The object logits (REVERIE only) are left to the caller, which decides what a one-sided head means.
+pub fn navigation_outputs<'a>(
+    nav: &'a NavigationOutputs,
+    probs: &'a Tensor,
+    file: &'a TensorFile,
+    prefix: &str,
+    tol: Tolerances,
+) -> Result<Vec<Recorded<'a>>> {
+    let (gmap_masks, vp_masks) = (file.get(&format!("{prefix}gmap_masks"))?, file.get(&format!("{prefix}vp_masks"))?);
+    let pairs = [
+        ("gmap_embeds", &nav.gmap_embeds, Some(gmap_masks), tol.embeds),
+        ("vp_embeds", &nav.vp_embeds, Some(vp_masks), tol.embeds),
+        ("fuse_weights", &nav.fuse_weights, None, tol.logits),
+        ("global_logits", &nav.global_logits, None, tol.logits),
+        ("local_logits", &nav.local_logits, None, tol.logits),
+        ("fused_logits", &nav.fused_logits, None, tol.logits),
+        ("fused_probs", probs, None, tol.logits),
+    ];
+    pairs
+        .into_iter()
+        .map(|(name, ours, rows, tolerance)| {
+            let name = format!("{prefix}{name}");
+            Ok(Recorded { theirs: file.get(&name)?, name, ours, rows, tolerance })
+        })
+        .collect()
+}
+
 /// Run the model on every recorded call in `file` and compare with the recorded outputs.
 pub fn check_file(model: &GlocalTextPathNavCMT, file: &TensorFile, tol: Tolerances) -> Result<Vec<Comparison>> {
     let fname = file.path().file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned());
@@ -147,14 +191,10 @@ pub fn check_file(model: &GlocalTextPathNavCMT, file: &TensorFile, tol: Toleranc
 
         let inp = file.navigation_inputs(&prefix)?;
         let nav = model.forward_navigation(&text, &inp)?;
-        push(n("gmap_embeds"), &nav.gmap_embeds, file.get(&n("gmap_embeds"))?, Some(&inp.gmap_masks), tol.embeds)?;
-        push(n("vp_embeds"), &nav.vp_embeds, file.get(&n("vp_embeds"))?, Some(&inp.vp_masks), tol.embeds)?;
-        push(n("fuse_weights"), &nav.fuse_weights, file.get(&n("fuse_weights"))?, None, tol.logits)?;
-        push(n("global_logits"), &nav.global_logits, file.get(&n("global_logits"))?, None, tol.logits)?;
-        push(n("local_logits"), &nav.local_logits, file.get(&n("local_logits"))?, None, tol.logits)?;
-        push(n("fused_logits"), &nav.fused_logits, file.get(&n("fused_logits"))?, None, tol.logits)?;
         let probs = candle_nn::ops::softmax_last_dim(&nav.fused_logits)?;
-        push(n("fused_probs"), &probs, file.get(&n("fused_probs"))?, None, tol.logits)?;
+        for r in navigation_outputs(&nav, &probs, file, &prefix, tol)? {
+            push(r.name, r.ours, r.theirs, r.rows, r.tolerance)?;
+        }
         match (&nav.obj_logits, file.opt(&n("obj_logits"))) {
             (Some(ours), Some(theirs)) => push(n("obj_logits"), ours, theirs, None, tol.logits)?,
             (None, None) => {}

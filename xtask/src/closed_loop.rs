@@ -19,7 +19,7 @@ use sali_graph::{
     DuetScene, HostTensor, MemoryConfig, Observation, PolicyInputs, RolloutKind, RolloutModel, SceneRollout,
     StepPanorama, teacher_forced_rollout,
 };
-use sali_policy::parity::{Comparison, Tolerances, compare};
+use sali_policy::parity::{Comparison, Tolerances, compare, navigation_outputs};
 use sali_policy::reference::TensorFile;
 use sali_policy::{GlocalTextPathNavCMT, NavigationInputs, TextContext};
 
@@ -197,15 +197,10 @@ impl RolloutModel for CandleLoop<'_> {
 
         // Outputs of navigation on our inputs; valid rows by DUET's masks, as the recorded check does.
         let nav = self.model.forward_navigation(&self.text, &inp)?;
-        let gmap_masks = f.get(&n("gmap_masks"))?;
-        rows.tensor(n("gmap_embeds"), &nav.gmap_embeds, f.get(&n("gmap_embeds"))?, Some(gmap_masks), tol.embeds);
-        rows.tensor(n("vp_embeds"), &nav.vp_embeds, f.get(&n("vp_embeds"))?, Some(vp_masks), tol.embeds);
-        rows.tensor(n("fuse_weights"), &nav.fuse_weights, f.get(&n("fuse_weights"))?, None, tol.logits);
-        rows.tensor(n("global_logits"), &nav.global_logits, f.get(&n("global_logits"))?, None, tol.logits);
-        rows.tensor(n("local_logits"), &nav.local_logits, f.get(&n("local_logits"))?, None, tol.logits);
-        rows.tensor(n("fused_logits"), &nav.fused_logits, f.get(&n("fused_logits"))?, None, tol.logits);
         let probs = candle_nn::ops::softmax_last_dim(&nav.fused_logits)?;
-        rows.tensor(n("fused_probs"), &probs, f.get(&n("fused_probs"))?, None, tol.logits);
+        for r in navigation_outputs(&nav, &probs, f, &n(""), tol)? {
+            rows.tensor(r.name, r.ours, r.theirs, r.rows, r.tolerance);
+        }
         match (&nav.obj_logits, f.opt(&n("obj_logits"))) {
             (Some(ours), Some(theirs)) => rows.tensor(n("obj_logits"), ours, theirs, None, tol.logits),
             (None, None) => {}
