@@ -373,6 +373,22 @@ fn array<'a>(v: &'a Value, item: &str) -> Result<&'a [Value]> {
     v.as_array().map(Vec::as_slice).ok_or_else(|| scene_err(item, "not a list".into()))
 }
 
+/// Every element of `values` (the list at `at`) through `f(element, "at[i]")`.
+fn each<T>(values: &[Value], at: &str, f: impl Fn(&Value, &str) -> Result<T>) -> Result<Vec<T>> {
+    values.iter().enumerate().map(|(i, v)| f(v, &format!("{at}[{i}]"))).collect()
+}
+
+/// `v[key]` as a list, each element through `f(element, "at.key[i]")`.
+fn list<T>(v: &Value, at: &str, key: &str, f: impl Fn(&Value, &str) -> Result<T>) -> Result<Vec<T>> {
+    let item = join(at, key);
+    each(array(field(v, at, key)?, &item)?, &item, f)
+}
+
+/// One entry per sample, or an error naming `item`.
+fn per_sample(item: &str, found: usize, batch: usize) -> Result<()> {
+    if found == batch { Ok(()) } else { Err(scene_err(item, format!("{found} samples, expected {batch}"))) }
+}
+
 fn usize_of(v: &Value, item: &str) -> Result<usize> {
     v.as_u64().and_then(|n| usize::try_from(n).ok()).ok_or_else(|| scene_err(item, "not a non-negative integer".into()))
 }
@@ -398,15 +414,10 @@ impl Positions<'_> {
 
 fn parse_observation(ob: &Value, at: &str, positions: &Positions<'_>) -> Result<Observation> {
     let viewpoint = str_at(ob, at, "viewpoint")?.to_owned();
-    let cands_at = join(at, "candidates");
-    let candidates = array(field(ob, at, "candidates")?, &cands_at)?
-        .iter()
-        .enumerate()
-        .map(|(j, c)| {
-            let id = str_at(c, &format!("{cands_at}[{j}]"), "viewpointId")?;
-            Ok(Candidate { viewpoint_id: id.to_owned(), position_in_world: positions.get(id)? })
-        })
-        .collect::<Result<Vec<_>>>()?;
+    let candidates = list(ob, at, "candidates", |c, item| {
+        let id = str_at(c, item, "viewpointId")?;
+        Ok(Candidate { viewpoint_id: id.to_owned(), position_in_world: positions.get(id)? })
+    })?;
     Ok(Observation {
         position_in_world: positions.get(&viewpoint)?,
         heading: f64_at(ob, at, "heading")?,
@@ -420,9 +431,7 @@ fn id_lists(v: &Value, at: &str, key: &str, batch: usize) -> Result<Vec<Vec<Opti
     let item = join(at, key);
     let lists: Vec<Vec<Option<String>>> =
         serde_json::from_value(field(v, at, key)?.clone()).map_err(|e| scene_err(item.clone(), e.to_string()))?;
-    if lists.len() != batch {
-        return Err(scene_err(item, format!("{} samples, expected {batch}", lists.len())));
-    }
+    per_sample(&item, lists.len(), batch)?;
     Ok(lists)
 }
 
@@ -430,75 +439,45 @@ fn parse_rollout(root: &Value, positions: &Positions<'_>, kind: RolloutKind) -> 
     let key = kind.key();
     let r = field(root, "", key)?;
     let file = str_at(r, key, "file")?.to_owned();
-    let episodes_at = format!("{key}.episodes");
-    let episodes = array(field(r, key, "episodes")?, &episodes_at)?
-        .iter()
-        .enumerate()
-        .map(|(k, v)| usize_of(v, &format!("{episodes_at}[{k}]")))
-        .collect::<Result<Vec<_>>>()?;
+    let episodes = list(r, key, "episodes", usize_of)?;
     let batch = episodes.len();
     if batch == 0 {
-        return Err(scene_err(episodes_at, "no sample".into()));
+        return Err(scene_err(join(key, "episodes"), "no sample".into()));
     }
-    let steps_at = format!("{key}.steps");
-    let steps = array(field(r, key, "steps")?, &steps_at)?
-        .iter()
-        .enumerate()
-        .map(|(t, s)| {
-            let at = format!("{steps_at}[{t}]");
-            let obs_at = format!("{at}.obs");
-            let obs = array(field(s, &at, "obs")?, &obs_at)?;
-            if obs.len() != batch {
-                return Err(scene_err(obs_at, format!("{} samples, expected {batch}", obs.len())));
-            }
-            let observations = obs
-                .iter()
-                .enumerate()
-                .map(|(i, ob)| parse_observation(ob, &format!("{obs_at}[{i}]"), positions))
-                .collect::<Result<Vec<_>>>()?;
-            let ta_at = format!("{at}.teacher_action");
-            let teacher_actions = array(field(s, &at, "teacher_action")?, &ta_at)?
-                .iter()
-                .enumerate()
-                .map(|(i, v)| v.as_i64().ok_or_else(|| scene_err(format!("{ta_at}[{i}]"), "not an integer".into())))
-                .collect::<Result<Vec<_>>>()?;
-            if teacher_actions.len() != batch {
-                return Err(scene_err(ta_at, format!("{} samples, expected {batch}", teacher_actions.len())));
-            }
-            Ok(SceneStep {
-                observations,
-                teacher_actions,
-                gmap_vpids: id_lists(s, &at, "gmap_vpids", batch)?,
-                vp_cand_vpids: id_lists(s, &at, "vp_cand_vpids", batch)?,
-            })
+    let steps = list(r, key, "steps", |s, at| {
+        let obs_at = join(at, "obs");
+        let obs = array(field(s, at, "obs")?, &obs_at)?;
+        per_sample(&obs_at, obs.len(), batch)?;
+        let observations = each(obs, &obs_at, |ob, item| parse_observation(ob, item, positions))?;
+        let teacher_actions = list(s, at, "teacher_action", |v, item| {
+            v.as_i64().ok_or_else(|| scene_err(item, "not an integer".into()))
+        })?;
+        per_sample(&join(at, "teacher_action"), teacher_actions.len(), batch)?;
+        Ok(SceneStep {
+            observations,
+            teacher_actions,
+            gmap_vpids: id_lists(s, at, "gmap_vpids", batch)?,
+            vp_cand_vpids: id_lists(s, at, "vp_cand_vpids", batch)?,
         })
-        .collect::<Result<Vec<_>>>()?;
+    })?;
     if steps.is_empty() {
-        return Err(scene_err(steps_at, "no step".into()));
+        return Err(scene_err(join(key, "steps"), "no step".into()));
     }
-    let traj_at = format!("{key}.trajectory");
-    let trajectories = array(field(r, key, "trajectory")?, &traj_at)?
-        .iter()
-        .enumerate()
-        .map(|(i, tr)| {
-            let at = format!("{traj_at}[{i}]");
-            let path: Vec<Vec<String>> = serde_json::from_value(field(tr, &at, "path")?.clone())
-                .map_err(|e| scene_err(join(&at, "path"), e.to_string()))?;
-            let mut stop_probs = BTreeMap::new();
-            if let Some(details) = tr.get("details") {
-                let details_at = join(&at, "details");
-                let map = details.as_object().ok_or_else(|| scene_err(details_at.clone(), "not an object".into()))?;
-                for (vp, d) in map {
-                    let p = f64_at(d, &format!("{details_at}.{vp}"), "stop_prob")?;
-                    stop_probs.insert(vp.clone(), p as f32);
-                }
+    let trajectories = list(r, key, "trajectory", |tr, at| {
+        let path: Vec<Vec<String>> = serde_json::from_value(field(tr, at, "path")?.clone())
+            .map_err(|e| scene_err(join(at, "path"), e.to_string()))?;
+        let mut stop_probs = BTreeMap::new();
+        if let Some(details) = tr.get("details") {
+            let details_at = join(at, "details");
+            let map = details.as_object().ok_or_else(|| scene_err(details_at.clone(), "not an object".into()))?;
+            for (vp, d) in map {
+                let p = f64_at(d, &format!("{details_at}.{vp}"), "stop_prob")?;
+                stop_probs.insert(vp.clone(), p as f32);
             }
-            Ok(SceneTrajectory { path, stop_probs })
-        })
-        .collect::<Result<Vec<_>>>()?;
-    if trajectories.len() != batch {
-        return Err(scene_err(traj_at, format!("{} samples, expected {batch}", trajectories.len())));
-    }
+        }
+        Ok(SceneTrajectory { path, stop_probs })
+    })?;
+    per_sample(&join(key, "trajectory"), trajectories.len(), batch)?;
     Ok(SceneRollout { kind, file, episodes, steps, trajectories })
 }
 
