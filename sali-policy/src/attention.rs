@@ -201,19 +201,17 @@ mod tests {
         a.iter().zip(&b).map(|(x, y)| if x.is_nan() && y.is_nan() { 0.0 } else { (x - y).abs() }).fold(0.0, f32::max)
     }
 
-    /// `[B, L, H * dh]` viewed as `[B, H, L, dh]` without a copy, as the model passes them.
-    fn heads_view(t: &Tensor, h: usize) -> Tensor {
-        let (b, l, d) = t.dims3().unwrap();
-        t.reshape((b, l, h, d / h)).unwrap().transpose(1, 2).unwrap()
+    /// Random `[B, L, H * dh]` viewed as `[B, H, L, dh]` without a copy, as the model passes them.
+    fn random_heads(b: usize, l: usize, h: usize, dh: usize) -> Tensor {
+        let t = Tensor::randn(0f32, 1.0, (b, l, h * dh), &Device::Cpu).unwrap();
+        t.reshape((b, l, h, dh)).unwrap().transpose(1, 2).unwrap()
     }
 
     #[test]
     fn matches_candle_on_strided_heads_with_padding_masks() {
         let dev = Device::Cpu;
         let (b, h, lq, lk, dh) = (2, 3, 5, 7, 8);
-        let q = heads_view(&Tensor::randn(0f32, 1.0, (b, lq, h * dh), &dev).unwrap(), h);
-        let k = heads_view(&Tensor::randn(0f32, 1.0, (b, lk, h * dh), &dev).unwrap(), h);
-        let v = heads_view(&Tensor::randn(0f32, 1.0, (b, lk, h * dh), &dev).unwrap(), h);
+        let (q, k, v) = (random_heads(b, lq, h, dh), random_heads(b, lk, h, dh), random_heads(b, lk, h, dh));
         // Key padding (-inf on the last two keys of sample 1) and a BERT-style -10000 mask.
         let mut pad = vec![0f32; b * lk];
         pad[lk + 5] = f32::NEG_INFINITY;
@@ -233,11 +231,8 @@ mod tests {
     #[test]
     fn more_keys_and_head_dims_than_one_panel() {
         // 70 keys and 72 head dims: both products span two kernel panels (nested tasks).
-        let dev = Device::Cpu;
         let (b, h, lq, lk, dh) = (1, 2, 5, 70, 72);
-        let q = heads_view(&Tensor::randn(0f32, 1.0, (b, lq, h * dh), &dev).unwrap(), h);
-        let k = heads_view(&Tensor::randn(0f32, 1.0, (b, lk, h * dh), &dev).unwrap(), h);
-        let v = heads_view(&Tensor::randn(0f32, 1.0, (b, lk, h * dh), &dev).unwrap(), h);
+        let (q, k, v) = (random_heads(b, lq, h, dh), random_heads(b, lk, h, dh), random_heads(b, lk, h, dh));
         let ours = attend_f32(&q, &k, &v, None, 0.12).unwrap().expect("f32 cpu");
         let theirs = candle_attend(&q, &k, &v, None, 0.12);
         assert!(max_diff(&ours, &theirs) < 1e-6, "{}", max_diff(&ours, &theirs));

@@ -26,6 +26,12 @@ fn closed_rows(stdout: &str) -> Vec<&str> {
     stdout.lines().filter(|l| l.starts_with("closed-loop episode") || l.starts_with("closed-loop batch")).collect()
 }
 
+/// The table row of tensor `name` under `label` (`closed-loop batch`, `episode.safetensors`, ...).
+fn row<'a>(stdout: &'a str, label: &str, name: &str) -> Option<&'a str> {
+    let name_column = label.split_whitespace().count();
+    stdout.lines().find(|l| l.starts_with(label) && l.split_whitespace().nth(name_column) == Some(name))
+}
+
 /// A copy of a reference folder whose files the test may edit.
 fn copy_folder(src: &Path) -> tempfile::TempDir {
     let dir = tempfile::tempdir().expect("temp dir");
@@ -63,9 +69,9 @@ fn closed_loop_matches_duet_on_both_folders() {
             let label = format!("closed-loop {kind}");
             // Three steps, each with node ids, graph-side inputs and outputs, then trajectory and stops.
             for name in ["t0.gmap_img_embeds", "t2.vp_pos_fts", "t2.gmap_embeds", "t2.fused_logits", "trajectory"] {
-                let hit = rows.iter().find(|r| r.starts_with(&label) && r.split_whitespace().nth(2) == Some(name));
-                let row = hit.unwrap_or_else(|| panic!("{folder}: no `{label} {name}` row in\n{stdout}"));
-                assert!(row.ends_with(" ok"), "{folder}: {row}");
+                let hit = row(&stdout, &label, name)
+                    .unwrap_or_else(|| panic!("{folder}: no `{label} {name}` row in\n{stdout}"));
+                assert!(hit.ends_with(" ok"), "{folder}: {hit}");
             }
         }
         assert!(rows.len() > 100, "{folder}: only {} closed-loop rows", rows.len());
@@ -98,21 +104,14 @@ fn closed_loop_catches_a_perturbed_panorama_weight() {
 
     let (out, stdout) = check_parity(&dir, &["--weights", perturbed.to_str().expect("utf-8 path")]);
     assert!(!out.status.success(), "a perturbed weight must fail:\n{stdout}");
-    let rows = closed_rows(&stdout);
     for kind in ["episode", "batch"] {
-        let failed = |name: &str| {
-            rows.iter().any(|r| {
-                let mut words = r.split_whitespace();
-                words.nth(1) == Some(kind) && words.next() == Some(name) && r.ends_with("FAIL")
-            })
-        };
+        let label = format!("closed-loop {kind}");
+        let failed = |name: &str| row(&stdout, &label, name).is_some_and(|r| r.ends_with("FAIL"));
         assert!(failed("t1.gmap_img_embeds"), "{kind}: node embeddings must fail:\n{stdout}");
         assert!(failed("t1.gmap_embeds"), "{kind}: navigation outputs must fail:\n{stdout}");
     }
     // The recorded-input check of navigation takes DUET's node embeddings, so it still passes there.
-    let recorded_nav = stdout
-        .lines()
-        .find(|l| l.starts_with("episode.safetensors") && l.split_whitespace().nth(1) == Some("t1.gmap_embeds"))
+    let recorded_nav = row(&stdout, "episode.safetensors", "t1.gmap_embeds")
         .unwrap_or_else(|| panic!("no recorded t1.gmap_embeds row:\n{stdout}"));
     assert!(recorded_nav.ends_with(" ok"), "{recorded_nav}");
 }
@@ -149,15 +148,11 @@ fn closed_loop_compares_trajectories_and_stop_probs() {
     });
     let (out, stdout) = check_parity(dir.path(), &[]);
     assert!(!out.status.success(), "must fail:\n{stdout}");
-    let row = |label: &str, name: &str| {
-        stdout
-            .lines()
-            .find(|l| l.starts_with(label) && l.split_whitespace().nth(2) == Some(name))
-            .unwrap_or_else(|| panic!("no `{label} {name}` row:\n{stdout}"))
-            .to_owned()
+    let found = |label: &str, name: &str| {
+        row(&stdout, label, name).unwrap_or_else(|| panic!("no `{label} {name}` row:\n{stdout}"))
     };
-    assert!(row("closed-loop batch", "trajectory").ends_with("FAIL"));
-    assert!(row("closed-loop episode", "trajectory").ends_with(" ok"));
-    assert!(row("closed-loop episode", "stop_probs").ends_with("FAIL"));
-    assert!(row("closed-loop batch", "stop_probs").ends_with(" ok"));
+    assert!(found("closed-loop batch", "trajectory").ends_with("FAIL"));
+    assert!(found("closed-loop episode", "trajectory").ends_with(" ok"));
+    assert!(found("closed-loop episode", "stop_probs").ends_with("FAIL"));
+    assert!(found("closed-loop batch", "stop_probs").ends_with(" ok"));
 }
