@@ -6,7 +6,7 @@ use rayon::prelude::*;
 
 use crate::Threads;
 use crate::error::{ProjectorError, Result};
-use crate::geometry::{DEPTH_SCALE_M, PanoPose, PanoSize};
+use crate::geometry::{PanoPose, PanoSize, is_valid_range};
 
 /// Name of the RGB channel (`U8`, 3 components) that readers and the guidance writer use.
 pub const RGB: &str = "rgb";
@@ -384,8 +384,7 @@ fn unproject_row(frame: &PanoFrame, columns: &[[f64; 2]], v: usize, row: &mut Ro
         let horizontal = r * sin_eps;
         let col = columns[u];
         all[u] = Point3::new(t.x + horizontal * col[0], t.y + horizontal * col[1], t.z + r * cos_eps);
-        // `is_valid_range(r)` and not void.
-        valid[u] = (r > 0.0) & (r < DEPTH_SCALE_M) & (semantic[u] != 0);
+        valid[u] = is_valid_range(r) & (semantic[u] != 0);
     }
     row.points.clear();
     row.pixels.clear();

@@ -110,8 +110,10 @@ pub struct ContinuousPixel {
 }
 
 /// True for a usable depth return: finite, > 0 and < 10 m (Pathdreamer: 0 < d/10 < 1).
+/// Branch-free (`&`, not `&&`), so that the unprojection's row loop that calls it vectorises.
+#[inline]
 pub fn is_valid_range(range_m: f64) -> bool {
-    range_m > 0.0 && range_m < DEPTH_SCALE_M
+    (range_m > 0.0) & (range_m < DEPTH_SCALE_M)
 }
 
 /// Position and heading of a panorama in the world.
