@@ -281,7 +281,7 @@ struct ZBuffer {
 impl ZBuffer {
     /// The first `n` pixels' keys and zmin, and where the tier's points sit in the guidance's cloud slots.
     fn view(&self, n: usize, slot_base: u32) -> TierView<'_> {
-        TierView { cells: &self.cells[..n], offsets: &self.offsets, slot_base, active: !self.offsets.is_empty() }
+        TierView { cells: &self.cells[..n], offsets: &self.offsets, slot_base }
     }
 
     fn build(
@@ -457,8 +457,6 @@ fn key_pass(clouds: &[&PointCloud], offsets: &[usize], pixels: &[u32], ranges: &
 /// A built tier, as the merge reads it.
 struct TierView<'a> {
     cells: &'a [Cell],
-    /// False for a tier without clouds (all cells empty).
-    active: bool,
     /// Start of each cloud in the tier's point index.
     offsets: &'a [usize],
     /// Slot of the tier's first cloud among all clouds (real first, then imagined).
@@ -466,6 +464,11 @@ struct TierView<'a> {
 }
 
 impl TierView<'_> {
+    /// False for a tier without clouds (all cells empty).
+    fn active(&self) -> bool {
+        !self.offsets.is_empty()
+    }
+
     /// (cloud slot, index within the cloud) of the tier's point `point`; clouds are few, so a count beats a search.
     #[inline(always)]
     fn locate_point(&self, point: usize) -> (u32, u32) {
@@ -494,7 +497,7 @@ impl pulp::WithSimd for Merge<'_> {
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _: S) {
         // Without imagined clouds the merge need not read that tier's cells at all.
-        if self.imagined.active { self.run::<true>() } else { self.run::<false>() }
+        if self.imagined.active() { self.run::<true>() } else { self.run::<false>() }
     }
 }
 
