@@ -34,8 +34,8 @@ impl Linear {
         Self::from_parts(weight, bias)
     }
 
-    /// Build from `weight [out, in]` and `bias [out]` already sliced (the pano encoder's packed
-    /// `in_proj_weight`).
+    /// Build from `weight [out, in]` and `bias [out]` already loaded (the pano encoder's `in_proj_*`,
+    /// the stacked q/k/v of [`Attention::load_self`]).
     pub fn from_parts(weight: Tensor, bias: Tensor) -> Result<Self> {
         let packable = [&weight, &bias].iter().all(|t| t.dtype() == DType::F32 && t.device().is_cpu());
         let weight = if packable {
