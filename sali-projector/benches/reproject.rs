@@ -62,7 +62,7 @@ impl Workspace {
     /// One step: unproject K new frames (evicting the K old ones) and splat them into the target.
     fn reproject(&mut self, frames: &[PanoFrame], threads: Threads) -> usize {
         for f in frames {
-            self.history.push_frame(FrameKind::Real, f, threads).expect("push");
+            self.history.push_frame(FrameKind::Real, f).expect("push");
         }
         self.history.render_into(&pose(TARGET), &mut self.splatter, threads, &mut self.guidance).expect("render");
         self.guidance.valid().iter().filter(|&&v| v).count()

@@ -88,6 +88,17 @@ impl ChannelData {
         }
     }
 
+    /// Sets `self` to a copy of `src`, reusing the allocation when the variants agree.
+    pub(crate) fn copy_from(&mut self, src: &Self) {
+        match (self, src) {
+            (Self::U8(d), Self::U8(s)) => d.clone_from(s),
+            (Self::U16(d), Self::U16(s)) => d.clone_from(s),
+            (Self::U32(d), Self::U32(s)) => d.clone_from(s),
+            (Self::F32(d), Self::F32(s)) => d.clone_from(s),
+            (d, s) => *d = s.clone(),
+        }
+    }
+
     /// Empties the buffer, keeping its allocation.
     pub(crate) fn clear(&mut self) {
         match self {
@@ -295,17 +306,9 @@ impl PanoFrame {
 
     /// [`Self::unproject_into`] on a given instruction set (tests force pulp's scalar fallback).
     pub(crate) fn unproject_with(&self, threads: Threads, cloud: &mut PointCloud, arch: pulp::Arch) {
-        let (w, h) = (self.size.width(), self.size.height());
-        // Per-column world-frame horizontal direction (cos, sin of φ(u) − ψ) and per-row (sin ε, cos ε):
-        // p_world = t + r·(sin ε·cos(φ−ψ), sin ε·sin(φ−ψ), cos ε) = t + R_z(−ψ)·p_pano.
-        let (cos_psi, sin_psi) = self.pose.heading_cos_sin();
-        let columns: Vec<[f64; 2]> = (0..w)
-            .map(|u| {
-                let phi = self.size.column_phi(u);
-                let (c, s) = (phi.cos(), phi.sin());
-                [cos_psi * c + sin_psi * s, -sin_psi * c + cos_psi * s]
-            })
-            .collect();
+        let h = self.size.height();
+        let mut columns = Vec::new();
+        self.column_directions(&mut columns);
         cloud.points_in_world.clear();
         cloud.semantic.clear();
         if cloud.layout() == self.layout() {
@@ -334,6 +337,40 @@ impl PanoFrame {
                 }
             }
         }
+    }
+
+    /// Sets `columns` to each column's world-frame horizontal direction (cos, sin of φ(u) − ψ), the per-column
+    /// factor of [`PixelRow::point_in_world`].
+    pub(crate) fn column_directions(&self, columns: &mut Vec<[f64; 2]>) {
+        let (cos_psi, sin_psi) = self.pose.heading_cos_sin();
+        columns.clear();
+        columns.extend((0..self.size.width()).map(|u| {
+            let phi = self.size.column_phi(u);
+            let (c, s) = (phi.cos(), phi.sin());
+            [cos_psi * c + sin_psi * s, -sin_psi * c + cos_psi * s]
+        }));
+    }
+
+    /// The per-row factors of row `v`'s unprojection.
+    #[inline(always)]
+    pub(crate) fn pixel_row(&self, v: usize) -> PixelRow {
+        let eps = self.size.row_polar(v);
+        PixelRow { position: self.pose.position, sin_eps: eps.sin(), cos_eps: eps.cos() }
+    }
+
+    /// Copies `self` into `dst`, reusing its buffers where their types allow.
+    pub(crate) fn copy_into(&self, dst: &mut PanoFrame) {
+        dst.size = self.size;
+        dst.pose = self.pose;
+        dst.depth_m.clone_from(&self.depth_m);
+        dst.semantic.clone_from(&self.semantic);
+        dst.channels.truncate(self.channels.len());
+        for (d, s) in dst.channels.iter_mut().zip(&self.channels) {
+            d.name.clone_from(&s.name);
+            d.components = s.components;
+            d.data.copy_from(&s.data);
+        }
+        dst.channels.extend(self.channels[dst.channels.len()..].iter().cloned());
     }
 
     /// Appends row `v`'s classes and channels for the points of `row` (a plain copy when every pixel is valid).
@@ -367,24 +404,45 @@ struct RowPoints {
     all_valid: bool,
 }
 
+/// The per-row factors of a frame's unprojection: p_world = t + r·(sin ε·cos(φ−ψ), sin ε·sin(φ−ψ), cos ε)
+/// = t + R_z(−ψ)·p_pano. Unprojection and the splat's on-the-fly path both use it, so their points agree bit
+/// for bit.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct PixelRow {
+    position: Point3<f64>,
+    sin_eps: f64,
+    cos_eps: f64,
+}
+
+impl PixelRow {
+    /// The world point of the pixel in column direction `column` at `depth_m`.
+    #[inline(always)]
+    pub(crate) fn point_in_world(&self, column: [f64; 2], depth_m: f32) -> Point3<f64> {
+        let (t, r) = (self.position, f64::from(depth_m));
+        let horizontal = r * self.sin_eps;
+        Point3::new(t.x + horizontal * column[0], t.y + horizontal * column[1], t.z + r * self.cos_eps)
+    }
+}
+
+/// Whether a pixel becomes a point: a valid return of a non-void class.
+#[inline(always)]
+pub(crate) fn is_point(depth_m: f32, class: u8) -> bool {
+    is_valid_range(f64::from(depth_m)) & (class != 0)
+}
+
 /// Unprojects row `v` into `row` (clearing its `points` and `pixels` first).
 #[inline(always)]
 fn unproject_row(frame: &PanoFrame, columns: &[[f64; 2]], v: usize, row: &mut RowPoints) {
     let w = frame.size.width();
-    let eps = frame.size.row_polar(v);
-    let (sin_eps, cos_eps) = (eps.sin(), eps.cos());
-    let t = frame.pose.position;
+    let pixel_row = frame.pixel_row(v);
     let base = v * w;
     let (depth, semantic, columns) = (&frame.depth_m[base..base + w], &frame.semantic[base..base + w], &columns[..w]);
     row.all.resize(w, Point3::origin());
     row.valid.resize(w, false);
     let (all, valid) = (&mut row.all[..w], &mut row.valid[..w]);
     for u in 0..w {
-        let r = f64::from(depth[u]);
-        let horizontal = r * sin_eps;
-        let col = columns[u];
-        all[u] = Point3::new(t.x + horizontal * col[0], t.y + horizontal * col[1], t.z + r * cos_eps);
-        valid[u] = is_valid_range(r) & (semantic[u] != 0);
+        all[u] = pixel_row.point_in_world(columns[u], depth[u]);
+        valid[u] = is_point(depth[u], semantic[u]);
     }
     row.points.clear();
     row.pixels.clear();

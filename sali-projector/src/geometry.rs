@@ -179,10 +179,8 @@ pub struct PixelLocator {
     column_guess: Vec<u32>,
     /// Row guess per bin of cos ε ∈ [−1, 1].
     row_guess: Vec<u32>,
-    /// Column k's two borders side by side, (sin, cos) of θ_k then of θ_{k+1}: one load in the batch path.
-    column_pairs: Vec<[f64; 4]>,
-    /// Row k's two borders side by side, cos(πk/H) then cos(π(k+1)/H).
-    row_pairs: Vec<[f64; 2]>,
+    /// Scales and margins of the batch path.
+    fast: FastLocate,
 }
 
 /// Guess-table bins per pixel: the guess is off by one column or row for about 1/32 of points.
@@ -255,9 +253,7 @@ impl PixelLocator {
                 v.min(h - 1) as u32
             })
             .collect();
-        let column_pairs = column_borders.windows(2).map(|b| [b[0][0], b[0][1], b[1][0], b[1][1]]).collect();
-        let row_pairs = row_border_cos.windows(2).map(|b| [b[0], b[1]]).collect();
-        Self { size, column_borders, row_border_cos, column_guess, row_guess, column_pairs, row_pairs }
+        Self { size, column_borders, row_border_cos, column_guess, row_guess, fast: FastLocate::new(size) }
     }
 
     /// The panorama size these tables are for.
@@ -320,48 +316,39 @@ impl PixelLocator {
     }
 }
 
-/// Points per [`PixelLocator::locate_batch`] call: its scratch arrays (≈ 90 B per point, 23 KB) stay in L1.
+/// Points per [`PixelLocator::locate_batch`] call: its scratch arrays (≈ 30 B per point, 8 KB) stay in L1.
 pub(crate) const LOCATE_BATCH: usize = 256;
 
-/// Scratch of [`PixelLocator::locate_batch`] (structure of arrays, ≈ 90 B per point): made once per run of
-/// batches, since zeroing it per batch would cost as much as the work.
+/// Scratch of [`PixelLocator::locate_batch`] (structure of arrays): made once per run of batches, since zeroing
+/// it per batch would cost as much as the work.
 #[derive(Debug, Clone)]
 pub(crate) struct LocateScratch {
+    /// The point in the target pano frame (for the scalar loops).
     qx: [f64; LOCATE_BATCH],
     qy: [f64; LOCATE_BATCH],
-    cos_polar: [f64; LOCATE_BATCH],
-    column_bin: [u32; LOCATE_BATCH],
-    row_bin: [u32; LOCATE_BATCH],
-    valid: [bool; LOCATE_BATCH],
-    column: [u32; LOCATE_BATCH],
-    row: [u32; LOCATE_BATCH],
-    /// (sin, cos) of the guessed column's left and right borders, and cos of the guessed row's top and bottom.
-    left_sin: [f64; LOCATE_BATCH],
-    left_cos: [f64; LOCATE_BATCH],
-    right_sin: [f64; LOCATE_BATCH],
-    right_cos: [f64; LOCATE_BATCH],
-    top: [f64; LOCATE_BATCH],
-    bottom: [f64; LOCATE_BATCH],
+    qz: [f64; LOCATE_BATCH],
+    /// The same in f32, and its squared horizontal distance (NaN where too small for f32).
+    x32: [f32; LOCATE_BATCH],
+    y32: [f32; LOCATE_BATCH],
+    z32: [f32; LOCATE_BATCH],
+    rho2_32: [f32; LOCATE_BATCH],
+    /// The points' classes (0: cannot write).
+    class: [u8; LOCATE_BATCH],
     slow: [bool; LOCATE_BATCH],
 }
 
 impl Default for LocateScratch {
     fn default() -> Self {
+        let (f64s, f32s) = ([0.0; LOCATE_BATCH], [0.0; LOCATE_BATCH]);
         Self {
-            qx: [0.0; LOCATE_BATCH],
-            qy: [0.0; LOCATE_BATCH],
-            cos_polar: [0.0; LOCATE_BATCH],
-            column_bin: [0; LOCATE_BATCH],
-            row_bin: [0; LOCATE_BATCH],
-            valid: [false; LOCATE_BATCH],
-            column: [0; LOCATE_BATCH],
-            row: [0; LOCATE_BATCH],
-            left_sin: [0.0; LOCATE_BATCH],
-            left_cos: [0.0; LOCATE_BATCH],
-            right_sin: [0.0; LOCATE_BATCH],
-            right_cos: [0.0; LOCATE_BATCH],
-            top: [0.0; LOCATE_BATCH],
-            bottom: [0.0; LOCATE_BATCH],
+            qx: f64s,
+            qy: f64s,
+            qz: f64s,
+            x32: f32s,
+            y32: f32s,
+            z32: f32s,
+            rho2_32: f32s,
+            class: [0; LOCATE_BATCH],
             slow: [false; LOCATE_BATCH],
         }
     }
@@ -390,131 +377,177 @@ impl PanoFromWorld {
 }
 
 impl PixelLocator {
-    /// Batch form of [`Self::locate`] fused with the world → pano transform, for up to [`LOCATE_BATCH`] points:
-    /// `pixels[i] = v·W + u` and `ranges[i]` = range of point i, or `pixels[i] = none` where the point cannot
-    /// write (class 0, or range not in (0, `max_range`)).
+    /// Batch form of [`Self::locate`] fused with the world → pano transform, for up to [`LOCATE_BATCH`] points
+    /// `point_in_world(i)` (with their classes; a clouds' stored points or a frame's pixels unprojected on the
+    /// fly): `pixels[i] = v·W + u` and `ranges[i]` = range of point i, or `pixels[i] = none` where the point
+    /// cannot write (class 0, or range not in (0, `max_range`)).
     ///
-    /// Bit-identical to [`Self::locate`]: the same guess tables and border tests, split into branch-free loops
-    /// that the compiler vectorises (inside a `pulp` dispatch, with AVX2 / AVX-512). A guess that the two
-    /// border tests do not confirm at once (about 1 point in 65 in the benchmark scene) is finished by the
-    /// scalar loops of [`Self::locate`] from the same guess, so both paths reach the same pixel.
+    /// Bit-identical to [`Self::locate`]. The range is the same f64 expression. The pixel comes from an f32
+    /// `atan2` approximation ([`heading_coordinate`], [`polar_coordinate`]) with a proven error bound: where
+    /// the continuous pixel coordinate is farther than that bound from a pixel border, the exact border tests
+    /// of `locate` cannot disagree with it, so the truncated approximation *is* `locate`'s pixel. The other
+    /// points (about 1 in 400 at 512×1024, fewer at lower resolution) go through `locate`'s scalar loops.
+    /// Every step is branch-free arithmetic that the compiler vectorises inside a `pulp` dispatch; no table
+    /// is read per point.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    // The negated comparisons are the exit conditions of `column`'s and `row`'s loops, NaN behaviour included.
-    #[allow(clippy::neg_cmp_op_on_partial_ord)]
     pub(crate) fn locate_batch(
         &self,
         to_pano: &PanoFromWorld,
         max_range: f64,
         none: u32,
-        points: &[Point3<f64>],
-        classes: &[u8],
+        point_in_world: impl Fn(usize) -> (Point3<f64>, u8),
         pixels: &mut [u32],
         ranges: &mut [f64],
         scratch: &mut LocateScratch,
     ) {
-        let n = points.len().min(LOCATE_BATCH).min(classes.len()).min(pixels.len()).min(ranges.len());
-        let (points, classes) = (&points[..n], &classes[..n]);
+        let n = pixels.len().min(LOCATE_BATCH).min(ranges.len());
         let (pixels, ranges) = (&mut pixels[..n], &mut ranges[..n]);
+        let LocateScratch { qx, qy, qz, x32, y32, z32, rho2_32, class, slow } = scratch;
         let (w, h) = (self.size.width(), self.size.height());
-        let (column_bins, row_bins) = (self.column_guess.len(), self.row_guess.len());
-        // (Never true for tables made by `new`; stating it lets the compiler drop the bounds checks below.)
-        if n == 0
-            || w == 0
-            || h == 0
-            || self.column_pairs.len() != w
-            || self.row_pairs.len() != h
-            || column_bins == 0
-            || row_bins == 0
-        {
-            return;
-        }
-        // Fixed-length views let the compiler drop the bounds checks of the table loads below.
-        let (column_guess, row_guess) = (&self.column_guess[..column_bins], &self.row_guess[..row_bins]);
-        let (column_pairs, row_pairs) = (&self.column_pairs[..w], &self.row_pairs[..h]);
-        let LocateScratch {
-            qx,
-            qy,
-            cos_polar,
-            column_bin,
-            row_bin,
-            valid,
-            column,
-            row,
-            left_sin,
-            left_cos,
-            right_sin,
-            right_cos,
-            top,
-            bottom,
-            slow,
-        } = scratch;
-        // Pass 1, arithmetic only: transform, range, cos ε and the two guess-table bins (as `locate`). The bin is
-        // clamped in f64 and truncated with the 2^52 trick, which vectorises where a saturating cast does not; it
-        // equals `locate`'s `(b as usize).min(bins − 1)` for every b ≥ 0 that is not NaN. A NaN bin only occurs
-        // for (x, y) = (0, 0), which the slow path recomputes, or for points that cannot write.
-        let (column_scale, row_scale) = (column_bins as f64, row_bins as f64);
-        let (last_column_bin, last_row_bin) = ((column_bins - 1) as f64, (row_bins - 1) as f64);
+        // Copied into locals: read through `self`, LLVM reloads them (even by a gather) after every store.
+        let FastLocate {
+            column_scale,
+            column_offset,
+            row_scale,
+            column_margin,
+            row_margin,
+            last_column,
+            last_row,
+            width,
+        } = self.fast;
+        // Pass 1, f64: the transform and range exactly as `locate`, and the f32 inputs of pass 2.
         for i in 0..n {
-            let [x, y, z] = to_pano.apply(&points[i]);
-            let r = (x * x + y * y + z * z).sqrt();
-            let c = z / r;
-            let p = diamond_angle_branchless(x, y);
-            column_bin[i] = truncate_small((p * 0.25 * column_scale).min(last_column_bin));
-            row_bin[i] = truncate_small(((c + 1.0) * 0.5 * row_scale).max(0.0).min(last_row_bin));
-            qx[i] = x;
-            qy[i] = y;
-            cos_polar[i] = c;
+            let (point, point_class) = point_in_world(i);
+            class[i] = point_class;
+            let [x, y, z] = to_pano.apply(&point);
+            // The same expression as `locate`'s range, `(x·x + y·y) + z·z`, so the same bits.
+            let horizontal2 = x * x + y * y;
+            let r = (horizontal2 + z * z).sqrt();
             ranges[i] = r;
+            (qx[i], qy[i], qz[i]) = (x, y, z);
+            // A squared horizontal distance below MIN_HORIZONTAL2 becomes NaN, which no pass-2 test accepts.
+            let horizontal2 = if horizontal2 > MIN_HORIZONTAL2 { horizontal2 } else { f64::NAN };
+            (x32[i], y32[i], z32[i], rho2_32[i]) = (x as f32, y as f32, z as f32, horizontal2 as f32);
+        }
+        // Pass 2, f32 (twice the lanes): the continuous pixel, whether it is certain, and the integer pixel.
+        for i in 0..n {
+            let u_star = heading_coordinate(x32[i], y32[i]) * column_scale + column_offset;
+            let v_star = polar_coordinate(rho2_32[i].sqrt(), z32[i]) * row_scale;
+            let (u_floor, v_floor) = (u_star.floor(), v_star.floor());
+            let (du, dv) = (u_star - u_floor, v_star - v_floor);
+            // Certain only clear of both borders on each axis (NaN fails every comparison, so is not certain).
+            let certain = (du >= column_margin)
+                & (du <= 1.0 - column_margin)
+                & (dv >= row_margin)
+                & (dv <= 1.0 - row_margin)
+                & (rho2_32[i] > 0.0);
             // `r > 0` also rejects NaN; `locate` returns None there and the splat drops r ≥ max_range.
-            valid[i] = (classes[i] != 0) & (r > 0.0) & (r < max_range);
+            let r = ranges[i];
+            let valid = (class[i] != 0) & (r > 0.0) & (r < max_range);
+            let (u, v) = (small_index(u_floor, last_column), small_index(v_floor, last_row));
+            pixels[i] = if valid { v * width + u } else { none };
+            slow[i] = valid & !certain;
         }
-        // Pass 2, table loads only (the compiler does not vectorise gathers here): the guesses and their borders.
-        for i in 0..n {
-            let u = (column_guess[(column_bin[i] as usize).min(column_bins - 1)] as usize).min(w - 1);
-            let [s0, c0, s1, c1] = column_pairs[u];
-            let v = (row_guess[(row_bin[i] as usize).min(row_bins - 1)] as usize).min(h - 1);
-            column[i] = u as u32;
-            row[i] = v as u32;
-            (left_sin[i], left_cos[i], right_sin[i], right_cos[i]) = (s0, c0, s1, c1);
-            [top[i], bottom[i]] = row_pairs[v];
-        }
-        // Pass 3, arithmetic again (vectorised): the two border tests per axis that confirm the guesses.
-        let (w32, h32) = (w as u32, h as u32);
-        for i in 0..n {
-            let (x, y, c) = (qx[i], qy[i], cos_polar[i]);
-            let (u, v) = (column[i], row[i]);
-            let (s0, c0, s1, c1) = (left_sin[i], left_cos[i], right_sin[i], right_cos[i]);
-            // As `column`: at or after border u, and not at or after border u + 1; (0, 0) takes the slow path.
-            let column_ok =
-                ((u == 0) | (x * c0 - y * s0 >= 0.0)) & !(x * c1 - y * s1 >= 0.0) & !((x == 0.0) & (y == 0.0));
-            // As `row`: not above border v, and not at or below border v + 1.
-            let row_ok = ((v == 0) | !(c > top[i])) & ((v + 1 >= h32) | !(c <= bottom[i]));
-            slow[i] = valid[i] & !(column_ok & row_ok);
-            pixels[i] = if valid[i] { v * w32 + u } else { none };
-        }
-        // Pass 4: finish the unconfirmed guesses (about 1 point in 65) with the scalar loops.
+        // The uncertain points: `locate`'s own loops (cos ε = z/r as there).
         for i in 0..n {
             if slow[i] {
-                pixels[i] = (self.row(cos_polar[i]) * w + self.column(qx[i], qy[i])) as u32;
+                pixels[i] = (self.row(qz[i] / ranges[i]) * w + self.column(qx[i], qy[i])) as u32;
             }
+        }
+        debug_assert!(pixels.iter().all(|&p| p == none || (p as usize) < w * h));
+    }
+}
+
+/// Constants of [`PixelLocator::locate_batch`]'s f32 path for one panorama size.
+#[derive(Debug, Clone, Copy)]
+struct FastLocate {
+    /// u* = θ·W/2π + W/2 for heading θ = atan2(x, y).
+    column_scale: f32,
+    column_offset: f32,
+    /// v* = ε·H/π for polar angle ε.
+    row_scale: f32,
+    /// A coordinate whose fractional part is within this of 0 or 1 may be in the neighbouring pixel.
+    column_margin: f32,
+    row_margin: f32,
+    last_column: f32,
+    last_row: f32,
+    width: u32,
+}
+
+impl FastLocate {
+    fn new(size: PanoSize) -> Self {
+        let (w, h) = (size.width() as f64, size.height() as f64);
+        // |u*_f32 − u*| ≤ E·W/2π + W·2^-23: the angle's error, then the rounding of one product and one sum of
+        // magnitude ≤ W (and of the f32 scale). Twice that, so that the exact f64 border tests of `locate` (whose
+        // own rounding is ~1e-16 rad) are on the same side.
+        let margin = |pixels_per_rad: f64, extent: f64| {
+            (2.0 * (ANGLE_ERROR_RAD * pixels_per_rad + extent * f64::from(f32::EPSILON))) as f32
+        };
+        Self {
+            column_scale: (w / (2.0 * std::f64::consts::PI)) as f32,
+            column_offset: (w / 2.0) as f32,
+            row_scale: (h / std::f64::consts::PI) as f32,
+            column_margin: margin(w / (2.0 * std::f64::consts::PI), w),
+            row_margin: margin(h / std::f64::consts::PI, h),
+            last_column: (w - 1.0) as f32,
+            last_row: (h - 1.0) as f32,
+            width: size.width() as u32,
         }
     }
 }
 
-/// `b as u32` for 0 ≤ b < 2^32 (not NaN): b's floor is an integer below 2^52, so adding 2^52 is exact and leaves
-/// it in the low mantissa bits.
+/// Below this squared horizontal distance (m²) the f32 path hands over to the scalar loops: `x as f32` keeps
+/// its relative precision only for normal f32 values (and straight up or down, (0, 0), has no heading).
+const MIN_HORIZONTAL2: f64 = 1e-60;
+
+/// Bound on |[`heading_coordinate`] − atan2(x, y)| and |[`polar_coordinate`] − atan2(ρ, z)| (rad) for f64 inputs
+/// rounded to f32: 2^-24 (6e-8) from rounding the inputs, 2^-24 from the ratio's division, 2.6e-7 of the
+/// polynomial, the f32 constants π and π/2 (≤ 9e-8) and the roundings of `π − a` and `π/2 − a` (≤ 1.2e-7
+/// each), about 7e-7 in all; `angle_error_is_bounded` measures 5.4e-7.
+const ANGLE_ERROR_RAD: f64 = 1.5e-6;
+
+/// Odd minimax polynomial for atan on [0, 1]: |error| ≤ 2.6e-7 rad with these f32 coefficients.
+const ATAN_COEFFICIENTS: [f32; 7] =
+    [0.999_996_1, -0.333_173_7, 0.198_078_16, -0.132_333_43, 0.079_623_684, -0.033_604_23, 0.006_811_797];
+
+/// atan(t) for t ∈ [0, 1].
 #[inline(always)]
-fn truncate_small(b: f64) -> u32 {
-    (b.floor() + 4_503_599_627_370_496.0).to_bits() as u32
+fn atan_unit(t: f32) -> f32 {
+    let t2 = t * t;
+    let [c0, c1, c2, c3, c4, c5, c6] = ATAN_COEFFICIENTS;
+    t * (c0 + t2 * (c1 + t2 * (c2 + t2 * (c3 + t2 * (c4 + t2 * (c5 + t2 * c6))))))
 }
 
-/// [`diamond_angle`] with selects instead of branches (the same value for every input, NaN included).
+/// atan2(across, along) ∈ [0, π/2] for across, along ≥ 0 (NaN for (0, 0)); selects, not branches.
 #[inline(always)]
-fn diamond_angle_branchless(x: f64, y: f64) -> f64 {
-    let s = x / (x.abs() + y.abs());
-    let negative_y = if x >= 0.0 { 4.0 - s } else { -s };
-    if y >= 0.0 { 2.0 + s } else { negative_y }
+fn first_quadrant_angle(across: f32, along: f32) -> f32 {
+    // `min`/`max` rather than one select of the pair: LLVM turns the latter into both divisions and a select.
+    let a = atan_unit(across.min(along) / across.max(along));
+    if across > along { std::f32::consts::FRAC_PI_2 - a } else { a }
+}
+
+/// Heading θ = atan2(x, y) ∈ [−π, π] of a pano-frame point, approximately (see [`ANGLE_ERROR_RAD`]).
+#[inline(always)]
+fn heading_coordinate(x: f32, y: f32) -> f32 {
+    let a = first_quadrant_angle(x.abs(), y.abs());
+    let a = if y < 0.0 { std::f32::consts::PI - a } else { a };
+    if x < 0.0 { -a } else { a }
+}
+
+/// Polar angle ε = atan2(ρ, z) ∈ [0, π] from the zenith, ρ ≥ 0 the horizontal distance, approximately.
+#[inline(always)]
+fn polar_coordinate(rho: f32, z: f32) -> f32 {
+    let a = first_quadrant_angle(rho, z.abs());
+    if z < 0.0 { std::f32::consts::PI - a } else { a }
+}
+
+/// `b as u32` clamped to [0, last], for the floor of a coordinate that may be slightly out of range or NaN
+/// where the point is not certain (its pixel is then recomputed); 2^23 leaves the integer in the low mantissa.
+#[inline(always)]
+fn small_index(b: f32, last: f32) -> u32 {
+    let clamped = if b > 0.0 { if b < last { b } else { last } } else { 0.0 };
+    (clamped + 8_388_608.0).to_bits() & 0x7F_FFFF
 }
 
 #[cfg(test)]
@@ -533,6 +566,39 @@ mod tests {
             let wrapped = (back - theta + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI);
             assert!((wrapped - std::f64::consts::PI).abs() < 1e-12, "θ = {theta}, back {back}");
         }
+    }
+
+    /// The f32 angles against f64 `atan2` on 4M directions (every octant, ratios near 0 and 1, magnitudes from
+    /// 1e-12 to 10 m): the worst error must leave [`ANGLE_ERROR_RAD`] a factor-2 reserve.
+    #[test]
+    fn angle_error_is_bounded() {
+        let mut state = 0x5A11_A7A2_u64;
+        let mut uniform = || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut worst_heading, mut worst_polar) = (0.0f64, 0.0f64);
+        for i in 0..4_000_000 {
+            let angle = match i % 4 {
+                // Uniform, then near the octant borders where the ratio is ~1, then near the axes (ratio ~0).
+                0 | 1 => uniform() * 2.0 * std::f64::consts::PI - std::f64::consts::PI,
+                2 => (i % 8) as f64 * std::f64::consts::FRAC_PI_4 + (uniform() - 0.5) * 1e-3,
+                _ => (i % 8) as f64 * std::f64::consts::FRAC_PI_2 + (uniform() - 0.5) * 1e-6,
+            };
+            let magnitude = 10f64.powf(-12.0 + 13.0 * uniform());
+            let (a, b) = (magnitude * angle.sin(), magnitude * angle.cos());
+            let heading = f64::from(heading_coordinate(a as f32, b as f32));
+            let exact = a.atan2(b);
+            // ±π are the same direction.
+            let d = (heading - exact).abs();
+            worst_heading = worst_heading.max(d.min((d - 2.0 * std::f64::consts::PI).abs()));
+            let (rho, z) = (a.abs(), b);
+            let polar = f64::from(polar_coordinate(rho as f32, z as f32));
+            worst_polar = worst_polar.max((polar - rho.atan2(z)).abs());
+        }
+        println!("worst angle error: heading {worst_heading:.3e} rad, polar {worst_polar:.3e} rad");
+        assert!(worst_heading <= ANGLE_ERROR_RAD / 2.0, "heading error {worst_heading:e}");
+        assert!(worst_polar <= ANGLE_ERROR_RAD / 2.0, "polar error {worst_polar:e}");
     }
 
     #[test]

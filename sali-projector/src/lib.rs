@@ -24,7 +24,7 @@
 //! let room = BoxRoom::new(Point3::new(-3.0, -2.0, 0.0), Point3::new(3.0, 4.0, 2.8));
 //! let seen = room.render(size, PanoPose::new(Point3::new(0.0, 0.0, 1.5), 0.0)?)?;
 //! let mut history = History::new(2);
-//! history.push_frame(FrameKind::Real, &seen, Threads::Single)?;
+//! history.push_frame(FrameKind::Real, &seen)?;
 //! let target = PanoPose::new(Point3::new(0.5, 1.0, 1.5), 0.3)?;
 //! let guidance = history.render(&target, &mut Splatter::new(size), Threads::Single)?;
 //! assert!(guidance.valid().iter().filter(|&&v| v).count() > size.pixels() / 2);

@@ -3,10 +3,11 @@
 
 use std::collections::VecDeque;
 
+use nalgebra::Point3;
 use rayon::prelude::*;
 
 use crate::Threads;
-use crate::cloud::{Channel, PanoFrame, PointCloud, RGB};
+use crate::cloud::{Channel, ChannelData, PanoFrame, PointCloud, RGB, is_point};
 use crate::error::{ProjectorError, Result};
 use crate::geometry::{
     DEPTH_SCALE_M, LOCATE_BATCH, LocateScratch, PanoFromWorld, PanoPose, PanoSize, PixelLocator, Z_TOLERANCE_M,
@@ -74,7 +75,7 @@ impl Guidance {
     /// Interleaved RGB of the winning points, if the clouds carried an [`RGB`] `U8×3` channel.
     pub fn rgb(&self) -> Option<&[u8]> {
         match self.channel(RGB) {
-            Some(Channel { components: 3, data: crate::ChannelData::U8(data), .. }) => Some(data),
+            Some(Channel { components: 3, data: ChannelData::U8(data), .. }) => Some(data),
             _ => None,
         }
     }
@@ -171,15 +172,29 @@ impl Splatter {
         threads: Threads,
         out: &mut Guidance,
     ) -> Result<()> {
-        let all: Vec<&PointCloud> = real.iter().chain(imagined).copied().collect();
+        let real: Vec<Source<'_>> = real.iter().map(|&c| Source::Cloud(c)).collect();
+        let imagined: Vec<Source<'_>> = imagined.iter().map(|&c| Source::Cloud(c)).collect();
+        self.splat_sources(&real, &imagined, target, threads, out)
+    }
+
+    /// [`Self::splat_into`] for clouds and frames (which are unprojected on the fly).
+    pub(crate) fn splat_sources(
+        &mut self,
+        real: &[Source<'_>],
+        imagined: &[Source<'_>],
+        target: &PanoPose,
+        threads: Threads,
+        out: &mut Guidance,
+    ) -> Result<()> {
+        let all: Vec<Source<'_>> = real.iter().chain(imagined).copied().collect();
         if let Some(first) = all.first() {
             let expected = first.layout();
             if let Some(other) = all.iter().find(|c| c.layout() != expected) {
                 return Err(ProjectorError::ChannelMismatch { expected, found: other.layout() });
             }
         }
-        for clouds in [real, imagined] {
-            let points = clouds.iter().map(|c| c.len()).sum::<usize>();
+        for sources in [real, imagined] {
+            let points = sources.iter().map(|c| c.len()).sum::<usize>();
             if points > MAX_POINTS_PER_TIER {
                 return Err(ProjectorError::TooManyPoints { points, max: MAX_POINTS_PER_TIER });
             }
@@ -220,10 +235,51 @@ impl Splatter {
                 .unwrap_or_default();
         }
         for (c, channel) in out.channels.iter_mut().enumerate() {
-            let sources: Vec<&crate::ChannelData> = all.iter().map(|cloud| &cloud.channels()[c].data).collect();
+            let sources: Vec<&ChannelData> = all.iter().map(|source| &source.channels()[c].data).collect();
             channel.data.fill_winners(&sources, winners, channel.components);
         }
         Ok(())
+    }
+}
+
+/// Where a tier's points come from: a cloud's stored points, or a frame's pixels unprojected on the fly (the
+/// history's frames: the same points, bit for bit, without writing and re-reading a world-frame cloud).
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum Source<'a> {
+    Cloud(&'a PointCloud),
+    /// A frame and its [`PanoFrame::column_directions`]; point i is pixel i (invalid pixels have class 0).
+    Frame(&'a PanoFrame, &'a [[f64; 2]]),
+}
+
+impl Source<'_> {
+    /// Points (a frame's every pixel).
+    fn len(&self) -> usize {
+        match self {
+            Self::Cloud(c) => c.len(),
+            Self::Frame(f, _) => f.size().pixels(),
+        }
+    }
+
+    /// Class per point; a frame's no-return pixels keep theirs, but never reach a z-buffer cell.
+    fn semantic(&self) -> &[u8] {
+        match self {
+            Self::Cloud(c) => c.semantic(),
+            Self::Frame(f, _) => f.semantic(),
+        }
+    }
+
+    fn channels(&self) -> &[Channel] {
+        match self {
+            Self::Cloud(c) => c.channels(),
+            Self::Frame(f, _) => f.channels(),
+        }
+    }
+
+    fn layout(&self) -> String {
+        match self {
+            Self::Cloud(c) => c.layout(),
+            Self::Frame(f, _) => f.layout(),
+        }
     }
 }
 
@@ -286,7 +342,7 @@ impl ZBuffer {
 
     fn build(
         &mut self,
-        clouds: &[&PointCloud],
+        clouds: &[Source<'_>],
         target: &PanoPose,
         locator: &PixelLocator,
         blocked: Option<&[Cell]>,
@@ -329,7 +385,7 @@ impl ZBuffer {
             Threads::Single => arch.dispatch(LocateTier { locate: &locate, clouds, offsets, pixels, ranges, cells }),
             Threads::Rayon => {
                 const CHUNK: usize = 16 * LOCATE_BATCH;
-                for (cloud, &offset) in clouds.iter().zip(offsets.iter()) {
+                for (&cloud, &offset) in clouds.iter().zip(offsets.iter()) {
                     let px = &mut pixels[offset..offset + cloud.len()];
                     let rg = &mut ranges[offset..offset + cloud.len()];
                     px.par_chunks_mut(CHUNK).zip(rg.par_chunks_mut(CHUNK)).enumerate().for_each(|(k, (px, rg))| {
@@ -352,7 +408,7 @@ impl ZBuffer {
 
 struct LocateTier<'a, 'b> {
     locate: &'b Locate<'a>,
-    clouds: &'b [&'b PointCloud],
+    clouds: &'b [Source<'b>],
     offsets: &'b [usize],
     pixels: &'b mut [u32],
     ranges: &'b mut [f64],
@@ -369,7 +425,7 @@ impl pulp::WithSimd for LocateTier<'_, '_> {
 
 struct LocateChunk<'a, 'b> {
     locate: &'b Locate<'a>,
-    cloud: &'b PointCloud,
+    cloud: Source<'b>,
     start: usize,
     pixels: &'b mut [u32],
     ranges: &'b mut [f64],
@@ -398,7 +454,7 @@ impl pulp::WithSimd for LowerZmin<'_> {
 }
 
 struct KeyPass<'b> {
-    clouds: &'b [&'b PointCloud],
+    clouds: &'b [Source<'b>],
     offsets: &'b [usize],
     pixels: &'b [u32],
     ranges: &'b [f64],
@@ -417,7 +473,7 @@ impl pulp::WithSimd for KeyPass<'_> {
 #[inline(always)]
 fn locate_tier(
     locate: &Locate<'_>,
-    clouds: &[&PointCloud],
+    clouds: &[Source<'_>],
     offsets: &[usize],
     pixels: &mut [u32],
     ranges: &mut [f64],
@@ -426,13 +482,13 @@ fn locate_tier(
     for (cloud, &offset) in clouds.iter().zip(offsets) {
         let px = &mut pixels[offset..offset + cloud.len()];
         let rg = &mut ranges[offset..offset + cloud.len()];
-        locate.run(cloud, 0, px, rg, |px, rg| lower_zmin(cells, px, rg));
+        locate.run(*cloud, 0, px, rg, |px, rg| lower_zmin(cells, px, rg));
     }
 }
 
 /// `keys[p] = max(keys[p], key)` for every point within the tolerance of its pixel's front surface.
 #[inline(always)]
-fn key_pass(clouds: &[&PointCloud], offsets: &[usize], pixels: &[u32], ranges: &[f64], cells: &mut [Cell]) {
+fn key_pass(clouds: &[Source<'_>], offsets: &[usize], pixels: &[u32], ranges: &[f64], cells: &mut [Cell]) {
     let mut keys = [0u64; LOCATE_BATCH];
     for (cloud, &offset) in clouds.iter().zip(offsets) {
         let px = &pixels[offset..offset + cloud.len()];
@@ -561,38 +617,106 @@ struct Locate<'a> {
 }
 
 impl Locate<'_> {
-    /// Locates `cloud`'s points `start..start + pixels.len()` batch by batch; `after_batch` sees each batch.
+    /// Locates `source`'s points `start..start + pixels.len()` batch by batch; `after_batch` sees each batch.
     #[inline(always)]
     fn run(
         &self,
-        cloud: &PointCloud,
+        source: Source<'_>,
         start: usize,
         pixels: &mut [u32],
         ranges: &mut [f64],
         mut after_batch: impl FnMut(&[u32], &[f64]),
     ) {
         let end = start + pixels.len();
-        let (points, classes) = (&cloud.points_in_world()[start..end], &cloud.semantic()[start..end]);
-        let batches = pixels.chunks_mut(LOCATE_BATCH).zip(ranges.chunks_mut(LOCATE_BATCH));
         let mut scratch = LocateScratch::default();
-        for ((px, rg), (ps, cs)) in batches.zip(points.chunks(LOCATE_BATCH).zip(classes.chunks(LOCATE_BATCH))) {
-            self.locator.locate_batch(&self.to_pano, self.max_range, self.spare, ps, cs, px, rg, &mut scratch);
-            if let Some(blocked) = self.blocked {
-                // Imagined points only land where no real point won (the spare slot stays spare).
-                for p in px.iter_mut() {
-                    *p = if blocked[*p as usize].key != 0 { self.spare } else { *p };
+        match source {
+            Source::Cloud(cloud) => {
+                let (points, classes) = (&cloud.points_in_world()[start..end], &cloud.semantic()[start..end]);
+                for first in (start..end).step_by(LOCATE_BATCH) {
+                    let len = LOCATE_BATCH.min(end - first);
+                    let (ps, cs) = (&points[first - start..][..len], &classes[first - start..][..len]);
+                    let (px, rg) = (&mut pixels[first - start..][..len], &mut ranges[first - start..][..len]);
+                    self.batch(|i| (ps[i], cs[i]), px, rg, &mut scratch, &mut after_batch);
                 }
             }
-            after_batch(px, rg);
+            Source::Frame(frame, columns) => {
+                let w = frame.size().width();
+                let (depth, semantic) = (frame.depth_m(), frame.semantic());
+                let mut first = start;
+                // Batches stay within a row, so that the row's factors are constants of the batch.
+                while first < end {
+                    let (v, u) = (first / w, first % w);
+                    let len = LOCATE_BATCH.min(w - u).min(end - first);
+                    let row = frame.pixel_row(v);
+                    let (ds, cs, cols) = (&depth[first..][..len], &semantic[first..][..len], &columns[u..][..len]);
+                    let (px, rg) = (&mut pixels[first - start..][..len], &mut ranges[first - start..][..len]);
+                    let point_in_world = |i: usize| {
+                        let class = if is_point(ds[i], cs[i]) { cs[i] } else { 0 };
+                        (row.point_in_world(cols[i], ds[i]), class)
+                    };
+                    self.batch(point_in_world, px, rg, &mut scratch, &mut after_batch);
+                    first += len;
+                }
+            }
         }
     }
 }
 
-/// The last K frames (real and imagined) as world-frame point clouds: Pathdreamer's memory, bounded.
+impl Locate<'_> {
+    /// One batch: locate, keep imagined points off pixels a real point won, hand the batch to `after_batch`.
+    #[inline(always)]
+    fn batch(
+        &self,
+        point_in_world: impl Fn(usize) -> (Point3<f64>, u8),
+        pixels: &mut [u32],
+        ranges: &mut [f64],
+        scratch: &mut LocateScratch,
+        after_batch: &mut impl FnMut(&[u32], &[f64]),
+    ) {
+        self.locator.locate_batch(&self.to_pano, self.max_range, self.spare, point_in_world, pixels, ranges, scratch);
+        if let Some(blocked) = self.blocked {
+            // Imagined points only land where no real point won (the spare slot stays spare).
+            for p in pixels.iter_mut() {
+                *p = if blocked[*p as usize].key != 0 { self.spare } else { *p };
+            }
+        }
+        after_batch(pixels, ranges);
+    }
+}
+
+/// The last K frames (real and imagined): Pathdreamer's memory, bounded.
+///
+/// Frames added with [`Self::push_frame`] are kept as pixels and unprojected on the fly by each render (the
+/// same points as [`PanoFrame::unproject`], bit for bit, without writing and re-reading a world-frame cloud);
+/// clouds added with [`Self::push`] are kept as they are.
 #[derive(Debug, Clone)]
 pub struct History {
     max_frames: usize,
-    frames: VecDeque<(FrameKind, PointCloud)>,
+    frames: VecDeque<(FrameKind, Memory)>,
+}
+
+/// One remembered frame.
+#[derive(Debug, Clone)]
+enum Memory {
+    Cloud(PointCloud),
+    /// A frame and its [`PanoFrame::column_directions`].
+    Frame {
+        frame: PanoFrame,
+        columns: Vec<[f64; 2]>,
+    },
+}
+
+impl Memory {
+    fn layout(&self) -> String {
+        self.source().layout()
+    }
+
+    fn source(&self) -> Source<'_> {
+        match self {
+            Self::Cloud(cloud) => Source::Cloud(cloud),
+            Self::Frame { frame, columns } => Source::Frame(frame, columns),
+        }
+    }
 }
 
 impl History {
@@ -610,26 +734,39 @@ impl History {
         }
     }
 
-    /// Adds a cloud; errors (keeping every frame) if its channels differ from the clouds already held.
-    pub fn push(&mut self, kind: FrameKind, cloud: PointCloud) -> Result<()> {
-        self.check_layout(cloud.layout())?;
-        self.frames.push_back((kind, cloud));
+    fn push_memory(&mut self, kind: FrameKind, memory: Memory) {
+        self.frames.push_back((kind, memory));
         while self.frames.len() > self.max_frames {
             self.frames.pop_front();
         }
+    }
+
+    /// Adds a cloud; errors (keeping every frame) if its channels differ from the frames already held.
+    pub fn push(&mut self, kind: FrameKind, cloud: PointCloud) -> Result<()> {
+        self.check_layout(cloud.layout())?;
+        self.push_memory(kind, Memory::Cloud(cloud));
         Ok(())
     }
 
-    /// Unprojects a frame and adds it, reusing the buffers of the frame it evicts.
-    pub fn push_frame(&mut self, kind: FrameKind, frame: &PanoFrame, threads: Threads) -> Result<()> {
+    /// Adds a copy of a frame, reusing the buffers of the frame it evicts; errors (keeping every frame) if its
+    /// channels differ from the frames already held.
+    pub fn push_frame(&mut self, kind: FrameKind, frame: &PanoFrame) -> Result<()> {
         self.check_layout(frame.layout())?;
-        let mut cloud = if self.frames.len() >= self.max_frames {
-            self.frames.pop_front().map(|(_, c)| c).unwrap_or_default()
-        } else {
-            PointCloud::default()
+        let evicted = if self.frames.len() >= self.max_frames { self.frames.pop_front() } else { None };
+        let memory = match evicted {
+            Some((_, Memory::Frame { frame: mut kept, mut columns })) => {
+                frame.copy_into(&mut kept);
+                kept.column_directions(&mut columns);
+                Memory::Frame { frame: kept, columns }
+            }
+            _ => {
+                let mut columns = Vec::new();
+                frame.column_directions(&mut columns);
+                Memory::Frame { frame: frame.clone(), columns }
+            }
         };
-        frame.unproject_into(threads, &mut cloud);
-        self.push(kind, cloud)
+        self.push_memory(kind, memory);
+        Ok(())
     }
 
     /// Number of frames held.
@@ -642,13 +779,15 @@ impl History {
         self.frames.is_empty()
     }
 
-    fn clouds(&self, kind: FrameKind) -> Vec<&PointCloud> {
-        self.frames.iter().filter(|(k, _)| *k == kind).map(|(_, c)| c).collect()
+    fn sources(&self, kind: FrameKind) -> Vec<Source<'_>> {
+        self.frames.iter().filter(|(k, _)| *k == kind).map(|(_, m)| m.source()).collect()
     }
 
     /// The guidance panorama at `target`.
     pub fn render(&self, target: &PanoPose, splatter: &mut Splatter, threads: Threads) -> Result<Guidance> {
-        splatter.splat(&self.clouds(FrameKind::Real), &self.clouds(FrameKind::Imagined), target, threads)
+        let mut out = Guidance::empty(splatter.size());
+        self.render_into(target, splatter, threads, &mut out)?;
+        Ok(out)
     }
 
     /// [`Self::render`] into an existing bundle, reusing its buffers.
@@ -659,7 +798,8 @@ impl History {
         threads: Threads,
         out: &mut Guidance,
     ) -> Result<()> {
-        splatter.splat_into(&self.clouds(FrameKind::Real), &self.clouds(FrameKind::Imagined), target, threads, out)
+        let (real, imagined) = (self.sources(FrameKind::Real), self.sources(FrameKind::Imagined));
+        splatter.splat_sources(&real, &imagined, target, threads, out)
     }
 }
 

@@ -269,7 +269,7 @@ fn reused_buffers_give_the_same_bundle_as_fresh_ones() -> TestResult {
     let mut reused = History::new(2);
     let mut fresh = History::new(2);
     for f in &frames {
-        reused.push_frame(FrameKind::Real, f, Threads::Single)?;
+        reused.push_frame(FrameKind::Real, f)?;
     }
     for f in &frames[1..] {
         fresh.push(FrameKind::Real, f.unproject(Threads::Single))?;

@@ -68,7 +68,7 @@ pub fn run(args: ReprojectArgs) -> anyhow::Result<()> {
         None => frame.size(),
     };
     let mut history = History::new(1);
-    history.push_frame(FrameKind::Real, &frame, Threads::default())?;
+    history.push_frame(FrameKind::Real, &frame)?;
     let guidance = history.render(&tgt, &mut Splatter::new(size), Threads::default())?;
     let written = write_guidance(&args.out, &guidance)
         .with_context(|| format!("writing the guidance to {}", args.out.display()))?;

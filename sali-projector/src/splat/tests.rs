@@ -212,15 +212,26 @@ fn border_cloud(target: &PanoPose, size: PanoSize, channels: &[Channel]) -> Poin
     let world_from_pano = target.world_from_pano();
     let (w, h) = (size.width(), size.height());
     let mut points = Vec::new();
+    // On the borders and just beside them (within the f32 path's error and a little beyond), where a fast path
+    // without a sufficient margin would pick the neighbouring pixel.
+    let offsets = [0.0, 1e-12, -1e-12, 1e-9, -1e-9, 2e-7, -2e-7, 5e-7, -5e-7, 2e-6, -2e-6];
     for k in 0..=w {
-        let theta = 2.0 * std::f64::consts::PI * k as f64 / w as f64 - std::f64::consts::PI;
-        for z in [-1.5, 0.0, 0.7] {
-            points.push(world_from_pano * Point3::new(2.0 * theta.sin(), 2.0 * theta.cos(), z));
+        for d in offsets {
+            let theta = 2.0 * std::f64::consts::PI * k as f64 / w as f64 - std::f64::consts::PI + d;
+            for z in [-1.5, 0.0, 0.7] {
+                points.push(world_from_pano * Point3::new(2.0 * theta.sin(), 2.0 * theta.cos(), z));
+            }
         }
     }
     for k in 0..=h {
-        let eps = std::f64::consts::PI * k as f64 / h as f64;
-        points.push(world_from_pano * Point3::new(0.0, 3.0 * eps.sin(), 3.0 * eps.cos()));
+        for d in offsets {
+            let eps = std::f64::consts::PI * k as f64 / h as f64 + d;
+            let heading = 0.3 + k as f64;
+            let horizontal = 3.0 * eps.sin();
+            points.push(
+                world_from_pano * Point3::new(horizontal * heading.sin(), horizontal * heading.cos(), 3.0 * eps.cos()),
+            );
+        }
     }
     for q in
         [[0.0, 0.0, 2.0], [0.0, 0.0, -2.0], [-0.0, -0.0, 1.0], [0.0, 0.0, 0.0], [0.0, -3.0, 0.0], [1e-300, -3.0, 0.0]]
@@ -271,6 +282,21 @@ fn fast_paths_equal_the_scalar_reference_bit_for_bit() {
                 let got = splatter.splat(&real, &imagined, &target, threads).expect("splat");
                 assert!(got == expected, "splat {height}, scene {scene}, {threads:?}");
             }
+            // The history keeps frames as pixels and unprojects them inside the splat: the same guidance.
+            let mut history = History::new(4);
+            let kinds = if scene == 0 {
+                [FrameKind::Real; 3]
+            } else {
+                [FrameKind::Real, FrameKind::Imagined, FrameKind::Imagined]
+            };
+            for (frame, kind) in frames.iter().zip(kinds) {
+                history.push_frame(kind, frame).expect("push frame");
+            }
+            history.push(FrameKind::Real, clouds[3].clone()).expect("push cloud");
+            for threads in [Threads::Single, Threads::Rayon] {
+                let got = history.render(&target, &mut splatter, threads).expect("render");
+                assert!(got == expected, "history of frames {height}, scene {scene}, {threads:?}");
+            }
             if scene == 1 {
                 // Only imagined frames.
                 let expected = reference_splat(&[], &imagined, &target, &locator);
@@ -281,6 +307,8 @@ fn fast_paths_equal_the_scalar_reference_bit_for_bit() {
             splatter.arch = pulp::Arch::Scalar;
             let got = splatter.splat(&real, &imagined, &target, Threads::Single).expect("splat");
             assert!(got == expected, "scalar-arch splat {height}, scene {scene}");
+            let got = history.render(&target, &mut splatter, Threads::Single).expect("render");
+            assert!(got == expected, "scalar-arch history of frames {height}, scene {scene}");
         }
     }
 }
