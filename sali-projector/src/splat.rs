@@ -122,8 +122,9 @@ pub struct Splatter {
     locator: PixelLocator,
     real: ZBuffer,
     imagined: ZBuffer,
-    /// (cloud slot, local point index) of each pixel's winner; slot u32::MAX for empty pixels.
-    winners: Vec<(u32, u32)>,
+    /// Each pixel's winner as a point index over all sources (the real tier's, then the imagined tier's);
+    /// u32::MAX for empty pixels.
+    winners: Vec<u32>,
     /// The instruction set the kernels are dispatched to (detected once; tests force the scalar fallback).
     arch: pulp::Arch,
 }
@@ -211,10 +212,11 @@ impl Splatter {
         out.imagined.resize(n, false);
         out.depth_m.resize(n, 0.0);
         out.semantic.resize(n, 0);
-        winners.resize(n, (u32::MAX, 0));
+        winners.resize(n, u32::MAX);
+        let real_points = real.iter().map(Source::len).sum::<usize>();
         arch.dispatch(Merge {
             real: real_z.view(n, 0),
-            imagined: imagined_z.view(n, real.len() as u32),
+            imagined: imagined_z.view(n, real_points as u32),
             depth_m: &mut out.depth_m[..n],
             semantic: &mut out.semantic[..n],
             valid: &mut out.valid[..n],
@@ -234,9 +236,18 @@ impl Splatter {
                 })
                 .unwrap_or_default();
         }
+        // Where each source starts in the winners' point index.
+        let starts: Vec<u32> = all
+            .iter()
+            .scan(0, |next, s| {
+                let start = *next;
+                *next += s.len() as u32;
+                Some(start)
+            })
+            .collect();
         for (c, channel) in out.channels.iter_mut().enumerate() {
             let sources: Vec<&ChannelData> = all.iter().map(|source| &source.channels()[c].data).collect();
-            channel.data.fill_winners(&sources, winners, channel.components);
+            channel.data.fill_winners(&sources, &starts, winners, channel.components);
         }
         Ok(())
     }
@@ -335,9 +346,9 @@ struct ZBuffer {
 }
 
 impl ZBuffer {
-    /// The first `n` pixels' keys and zmin, and where the tier's points sit in the guidance's cloud slots.
-    fn view(&self, n: usize, slot_base: u32) -> TierView<'_> {
-        TierView { cells: &self.cells[..n], offsets: &self.offsets, slot_base }
+    /// The first `n` pixels' keys and zmin, and where the tier's points start in the winners' index.
+    fn view(&self, n: usize, base: u32) -> TierView<'_> {
+        TierView { cells: &self.cells[..n], offsets: &self.offsets, base }
     }
 
     fn build(
@@ -513,27 +524,16 @@ fn key_pass(clouds: &[Source<'_>], offsets: &[usize], pixels: &[u32], ranges: &[
 /// A built tier, as the merge reads it.
 struct TierView<'a> {
     cells: &'a [Cell],
-    /// Start of each cloud in the tier's point index.
+    /// Start of each cloud in the tier's point index (empty for a tier without sources).
     offsets: &'a [usize],
-    /// Slot of the tier's first cloud among all clouds (real first, then imagined).
-    slot_base: u32,
+    /// Where the tier's point index starts in the winners' index over all sources.
+    base: u32,
 }
 
 impl TierView<'_> {
-    /// False for a tier without clouds (all cells empty).
+    /// False for a tier without sources (all cells empty).
     fn active(&self) -> bool {
         !self.offsets.is_empty()
-    }
-
-    /// (cloud slot, index within the cloud) of the tier's point `point`; clouds are few, so a count beats a search.
-    #[inline(always)]
-    fn locate_point(&self, point: usize) -> (u32, u32) {
-        let mut cloud = 0;
-        for &o in self.offsets.get(1..).unwrap_or(&[]) {
-            cloud += usize::from(o <= point);
-        }
-        let start = self.offsets.get(cloud).copied().unwrap_or(0);
-        (self.slot_base + cloud as u32, point.wrapping_sub(start) as u32)
     }
 }
 
@@ -545,7 +545,7 @@ struct Merge<'a> {
     semantic: &'a mut [u8],
     valid: &'a mut [bool],
     imagined_out: &'a mut [bool],
-    winners: &'a mut [(u32, u32)],
+    winners: &'a mut [u32],
 }
 
 impl pulp::WithSimd for Merge<'_> {
@@ -575,9 +575,8 @@ impl Merge<'_> {
             semantic[i] = key_class(cell.key);
             valid[i] = ok;
             imagined_out[i] = ok & !from_real;
-            let point = key_point(cell.key);
-            let winner = if from_real { real.locate_point(point) } else { imagined.locate_point(point) };
-            winners[i] = if ok { winner } else { (u32::MAX, 0) };
+            let base = if from_real { real.base } else { imagined.base };
+            winners[i] = if ok { base + key_point(cell.key) as u32 } else { u32::MAX };
         }
     }
 }
