@@ -109,37 +109,23 @@ impl ChannelData {
         }
     }
 
-    /// Sets `self` to `winners.len() · components` values: element i is element `w − starts[s]` of `sources[s]`
-    /// for `w = winners[i]` and the last source s with `starts[s] ≤ w`, or zeros where that is out of range
-    /// (`u32::MAX` marks an empty pixel). Keeps the allocation.
-    pub(crate) fn fill_winners(&mut self, sources: &[&Self], starts: &[u32], winners: &[u32], components: usize) {
-        fn fill<T: Copy + Default>(
-            dst: &mut Vec<T>,
-            srcs: &[&[T]],
-            starts: &[u32],
-            winners: &[u32],
-            components: usize,
-        ) {
+    /// Sets `self` to `winners.len() · components` values: element i is element `local` of `sources[slot]` for
+    /// `winners[i] = (slot, local)`, or zeros for `slot = u32::MAX`. Keeps the allocation.
+    pub(crate) fn fill_winners(&mut self, sources: &[&Self], winners: &[(u32, u32)], components: usize) {
+        fn fill<T: Copy + Default>(dst: &mut Vec<T>, srcs: &[&[T]], winners: &[(u32, u32)], components: usize) {
             // Every element is written below, so only a size change costs a fill.
             dst.resize(winners.len() * components, T::default());
-            // Sources are few, so a count beats a search.
-            let source_of = |w: u32| {
-                let slot = starts.iter().skip(1).map(|&s| usize::from(s <= w)).sum::<usize>();
-                let local = w - starts.get(slot).copied().unwrap_or(0);
-                (srcs.get(slot).copied().unwrap_or_default(), local as usize * components)
-            };
             // Fixed-size copies for the common widths (see `extend_gather`); empty pixels get zeros.
             match components {
                 1 => {
-                    for (d, &w) in dst.iter_mut().zip(winners) {
-                        let (src, s) = source_of(w);
-                        *d = src.get(s).copied().unwrap_or_default();
+                    for (d, &(slot, local)) in dst.iter_mut().zip(winners) {
+                        *d = srcs.get(slot as usize).and_then(|s| s.get(local as usize)).copied().unwrap_or_default();
                     }
                 }
                 3 => {
-                    for (d, &w) in dst.chunks_exact_mut(3).zip(winners) {
-                        let (src, s) = source_of(w);
-                        let value = match src.get(s..s + 3) {
+                    for (d, &(slot, local)) in dst.chunks_exact_mut(3).zip(winners) {
+                        let s = 3 * local as usize;
+                        let value = match srcs.get(slot as usize).and_then(|src| src.get(s..s + 3)) {
                             Some(&[a, b, c]) => [a, b, c],
                             _ => [T::default(); 3],
                         };
@@ -147,9 +133,9 @@ impl ChannelData {
                     }
                 }
                 _ => {
-                    for (d, &w) in dst.chunks_exact_mut(components).zip(winners) {
-                        let (src, s) = source_of(w);
-                        match src.get(s..s + components) {
+                    for (d, &(slot, local)) in dst.chunks_exact_mut(components).zip(winners) {
+                        let s = local as usize * components;
+                        match srcs.get(slot as usize).and_then(|src| src.get(s..s + components)) {
                             Some(values) => d.copy_from_slice(values),
                             None => d.fill(T::default()),
                         }
@@ -167,7 +153,7 @@ impl ChannelData {
                         _ => &[],
                     })
                     .collect();
-                fill($dst, &srcs, starts, winners, components)
+                fill($dst, &srcs, winners, components)
             }};
         }
         match self {

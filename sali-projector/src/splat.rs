@@ -122,9 +122,10 @@ pub struct Splatter {
     locator: PixelLocator,
     real: ZBuffer,
     imagined: ZBuffer,
-    /// Each pixel's winner as a point index over all sources (the real tier's, then the imagined tier's);
-    /// u32::MAX for empty pixels.
-    winners: Vec<u32>,
+    /// Each pixel's winner: a point index over all sources (real first, then imagined; u32::MAX where empty),
+    /// then (source slot, point index within the source), slot u32::MAX where empty.
+    points: Vec<u32>,
+    winners: Vec<(u32, u32)>,
     /// The instruction set the kernels are dispatched to (detected once; tests force the scalar fallback).
     arch: pulp::Arch,
 }
@@ -141,6 +142,7 @@ impl Splatter {
             locator,
             real: ZBuffer::default(),
             imagined: ZBuffer::default(),
+            points: Vec::new(),
             winners: Vec::new(),
             arch: pulp::Arch::new(),
         }
@@ -200,7 +202,7 @@ impl Splatter {
                 return Err(ProjectorError::TooManyPoints { points, max: MAX_POINTS_PER_TIER });
             }
         }
-        let Self { locator, real: real_z, imagined: imagined_z, winners, arch } = self;
+        let Self { locator, real: real_z, imagined: imagined_z, points, winners, arch } = self;
         real_z.build(real, target, locator, None, threads, *arch);
         imagined_z.build(imagined, target, locator, Some(&real_z.cells), threads, *arch);
 
@@ -212,7 +214,8 @@ impl Splatter {
         out.imagined.resize(n, false);
         out.depth_m.resize(n, 0.0);
         out.semantic.resize(n, 0);
-        winners.resize(n, u32::MAX);
+        points.resize(n, u32::MAX);
+        winners.resize(n, (u32::MAX, 0));
         let real_points = real.iter().map(Source::len).sum::<usize>();
         arch.dispatch(Merge {
             real: real_z.view(n, 0),
@@ -221,8 +224,17 @@ impl Splatter {
             semantic: &mut out.semantic[..n],
             valid: &mut out.valid[..n],
             imagined_out: &mut out.imagined[..n],
-            winners: &mut winners[..n],
+            points: &mut points[..n],
         });
+        let starts: Vec<u32> = all
+            .iter()
+            .scan(0, |next, s| {
+                let start = *next;
+                *next += s.len() as u32;
+                Some(start)
+            })
+            .collect();
+        arch.dispatch(Decode { starts: &starts, points: &points[..n], winners: &mut winners[..n] });
         let layout = all.first().map(|c| c.layout()).unwrap_or_default();
         let out_layout = out.channels.iter().map(Channel::layout).collect::<Vec<_>>().join(",");
         if layout != out_layout {
@@ -236,18 +248,9 @@ impl Splatter {
                 })
                 .unwrap_or_default();
         }
-        // Where each source starts in the winners' point index.
-        let starts: Vec<u32> = all
-            .iter()
-            .scan(0, |next, s| {
-                let start = *next;
-                *next += s.len() as u32;
-                Some(start)
-            })
-            .collect();
         for (c, channel) in out.channels.iter_mut().enumerate() {
             let sources: Vec<&ChannelData> = all.iter().map(|source| &source.channels()[c].data).collect();
-            channel.data.fill_winners(&sources, &starts, winners, channel.components);
+            channel.data.fill_winners(&sources, winners, channel.components);
         }
         Ok(())
     }
@@ -346,7 +349,7 @@ struct ZBuffer {
 }
 
 impl ZBuffer {
-    /// The first `n` pixels' keys and zmin, and where the tier's points start in the winners' index.
+    /// The first `n` pixels' keys and zmin, and where the tier's points start in the index over all sources.
     fn view(&self, n: usize, base: u32) -> TierView<'_> {
         TierView { cells: &self.cells[..n], offsets: &self.offsets, base }
     }
@@ -524,9 +527,9 @@ fn key_pass(clouds: &[Source<'_>], offsets: &[usize], pixels: &[u32], ranges: &[
 /// A built tier, as the merge reads it.
 struct TierView<'a> {
     cells: &'a [Cell],
-    /// Start of each cloud in the tier's point index (empty for a tier without sources).
+    /// Start of each source in the tier's point index (empty for a tier without sources).
     offsets: &'a [usize],
-    /// Where the tier's point index starts in the winners' index over all sources.
+    /// Where the tier's point index starts in the index over all sources (real first, then imagined).
     base: u32,
 }
 
@@ -534,6 +537,47 @@ impl TierView<'_> {
     /// False for a tier without sources (all cells empty).
     fn active(&self) -> bool {
         !self.offsets.is_empty()
+    }
+}
+
+/// Sources that [`Decode`] finds with a fixed-length count, which vectorises; more take a loop.
+const FIXED_SOURCES: usize = 8;
+
+/// Turns each pixel's winner, a point index over all sources (`u32::MAX`: empty), into (source slot, index
+/// within the source), the form the channel gather reads.
+struct Decode<'a> {
+    /// Where each source starts in the index over all sources.
+    starts: &'a [u32],
+    points: &'a [u32],
+    winners: &'a mut [(u32, u32)],
+}
+
+impl pulp::WithSimd for Decode<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        let Self { starts, points, winners } = self;
+        let rest = starts.get(1..).unwrap_or(&[]);
+        let pairs = winners.iter_mut().zip(points);
+        if rest.len() <= FIXED_SOURCES {
+            // Padded with u32::MAX, which no point index reaches; empty pixels are masked below.
+            let fixed: [u32; FIXED_SOURCES] = std::array::from_fn(|k| rest.get(k).copied().unwrap_or(u32::MAX));
+            for (winner, &w) in pairs {
+                let mut slot = 0;
+                let mut start = 0;
+                for &s in &fixed {
+                    let reached = s <= w;
+                    slot += u32::from(reached);
+                    start = if reached { s } else { start };
+                }
+                *winner = if w == u32::MAX { (u32::MAX, 0) } else { (slot, w - start) };
+            }
+        } else {
+            for (winner, &w) in pairs {
+                let slot = rest.iter().filter(|&&s| s <= w).count();
+                *winner = if w == u32::MAX { (u32::MAX, 0) } else { (slot as u32, w - starts[slot]) };
+            }
+        }
     }
 }
 
@@ -545,7 +589,8 @@ struct Merge<'a> {
     semantic: &'a mut [u8],
     valid: &'a mut [bool],
     imagined_out: &'a mut [bool],
-    winners: &'a mut [u32],
+    /// Each pixel's winner as a point index over all sources; u32::MAX where empty.
+    points: &'a mut [u32],
 }
 
 impl pulp::WithSimd for Merge<'_> {
@@ -560,11 +605,11 @@ impl pulp::WithSimd for Merge<'_> {
 impl Merge<'_> {
     #[inline(always)]
     fn run<const IMAGINED: bool>(self) {
-        let Self { real, imagined, depth_m, semantic, valid, imagined_out, winners } = self;
+        let Self { real, imagined, depth_m, semantic, valid, imagined_out, points } = self;
         let n = depth_m.len();
         let (real_cells, imagined_cells) = (&real.cells[..n], &imagined.cells[..n]);
-        let (semantic, valid, imagined_out, winners) =
-            (&mut semantic[..n], &mut valid[..n], &mut imagined_out[..n], &mut winners[..n]);
+        let (semantic, valid, imagined_out, points) =
+            (&mut semantic[..n], &mut valid[..n], &mut imagined_out[..n], &mut points[..n]);
         for i in 0..n {
             let rc = real_cells[i];
             let ic = if IMAGINED { imagined_cells[i] } else { Cell::EMPTY };
@@ -576,7 +621,7 @@ impl Merge<'_> {
             valid[i] = ok;
             imagined_out[i] = ok & !from_real;
             let base = if from_real { real.base } else { imagined.base };
-            winners[i] = if ok { base + key_point(cell.key) as u32 } else { u32::MAX };
+            points[i] = if ok { base + key_point(cell.key) as u32 } else { u32::MAX };
         }
     }
 }
