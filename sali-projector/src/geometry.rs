@@ -332,8 +332,8 @@ pub(crate) struct LocateScratch {
     y32: [f32; LOCATE_BATCH],
     z32: [f32; LOCATE_BATCH],
     rho2_32: [f32; LOCATE_BATCH],
-    /// The points' classes (0: cannot write).
-    class: [u8; LOCATE_BATCH],
+    /// Whether each point can write (a class, and a range in (0, max_range)).
+    valid: [bool; LOCATE_BATCH],
     slow: [bool; LOCATE_BATCH],
 }
 
@@ -348,7 +348,7 @@ impl Default for LocateScratch {
             y32: f32s,
             z32: f32s,
             rho2_32: f32s,
-            class: [0; LOCATE_BATCH],
+            valid: [false; LOCATE_BATCH],
             slow: [false; LOCATE_BATCH],
         }
     }
@@ -403,7 +403,7 @@ impl PixelLocator {
     ) {
         let n = pixels.len().min(LOCATE_BATCH).min(ranges.len());
         let (pixels, ranges) = (&mut pixels[..n], &mut ranges[..n]);
-        let LocateScratch { qx, qy, qz, x32, y32, z32, rho2_32, class, slow } = scratch;
+        let LocateScratch { qx, qy, qz, x32, y32, z32, rho2_32, valid, slow } = scratch;
         let (w, h) = (self.size.width(), self.size.height());
         // Copied into locals: read through `self`, LLVM reloads them (even by a gather) after every store.
         let FastLocate {
@@ -419,12 +419,13 @@ impl PixelLocator {
         // Pass 1, f64: the transform and range exactly as `locate`, and the f32 inputs of pass 2.
         for i in 0..n {
             let (point, point_class) = point_in_world(i);
-            class[i] = point_class;
             let [x, y, z] = to_pano.apply(&point);
             // The same expression as `locate`'s range, `(x·x + y·y) + z·z`, so the same bits.
             let horizontal2 = x * x + y * y;
             let r = (horizontal2 + z * z).sqrt();
             ranges[i] = r;
+            // `r > 0` also rejects NaN; `locate` returns None there and the splat drops r ≥ max_range.
+            valid[i] = (point_class != 0) & (r > 0.0) & (r < max_range);
             (qx[i], qy[i], qz[i]) = (x, y, z);
             // A squared horizontal distance below MIN_HORIZONTAL2 becomes NaN, which no pass-2 test accepts.
             let horizontal2 = if horizontal2 > MIN_HORIZONTAL2 { horizontal2 } else { f64::NAN };
@@ -442,12 +443,9 @@ impl PixelLocator {
                 & (dv >= row_margin)
                 & (dv <= 1.0 - row_margin)
                 & (rho2_32[i] > 0.0);
-            // `r > 0` also rejects NaN; `locate` returns None there and the splat drops r ≥ max_range.
-            let r = ranges[i];
-            let valid = (class[i] != 0) & (r > 0.0) & (r < max_range);
             let (u, v) = (small_index(u_floor, last_column), small_index(v_floor, last_row));
-            pixels[i] = if valid { v * width + u } else { none };
-            slow[i] = valid & !certain;
+            pixels[i] = if valid[i] { v * width + u } else { none };
+            slow[i] = valid[i] & !certain;
         }
         // The uncertain points: `locate`'s own loops (cos ε = z/r as there).
         for i in 0..n {
