@@ -316,18 +316,15 @@ impl PixelLocator {
     }
 }
 
-/// Points per [`PixelLocator::locate_batch`] call: its scratch arrays (≈ 30 B per point, 8 KB) stay in L1.
+/// Points per [`PixelLocator::locate_batch`] call: its scratch arrays (18 B per point, 4.6 KB) stay in L1.
 pub(crate) const LOCATE_BATCH: usize = 256;
 
 /// Scratch of [`PixelLocator::locate_batch`] (structure of arrays): made once per run of batches, since zeroing
 /// it per batch would cost as much as the work.
 #[derive(Debug, Clone)]
 pub(crate) struct LocateScratch {
-    /// The point in the target pano frame (for the scalar loops).
-    qx: [f64; LOCATE_BATCH],
-    qy: [f64; LOCATE_BATCH],
-    qz: [f64; LOCATE_BATCH],
-    /// The same in f32, and its squared horizontal distance (NaN where too small for f32).
+    /// The point in the target pano frame in f32, and its squared horizontal distance (NaN where too small
+    /// for f32).
     x32: [f32; LOCATE_BATCH],
     y32: [f32; LOCATE_BATCH],
     z32: [f32; LOCATE_BATCH],
@@ -339,11 +336,8 @@ pub(crate) struct LocateScratch {
 
 impl Default for LocateScratch {
     fn default() -> Self {
-        let (f64s, f32s) = ([0.0; LOCATE_BATCH], [0.0; LOCATE_BATCH]);
+        let f32s = [0.0; LOCATE_BATCH];
         Self {
-            qx: f64s,
-            qy: f64s,
-            qz: f64s,
             x32: f32s,
             y32: f32s,
             z32: f32s,
@@ -403,7 +397,7 @@ impl PixelLocator {
     ) {
         let n = pixels.len().min(LOCATE_BATCH).min(ranges.len());
         let (pixels, ranges) = (&mut pixels[..n], &mut ranges[..n]);
-        let LocateScratch { qx, qy, qz, x32, y32, z32, rho2_32, valid, slow } = scratch;
+        let LocateScratch { x32, y32, z32, rho2_32, valid, slow } = scratch;
         let (w, h) = (self.size.width(), self.size.height());
         // Copied into locals: read through `self`, LLVM reloads them (even by a gather) after every store.
         let FastLocate {
@@ -426,7 +420,6 @@ impl PixelLocator {
             ranges[i] = r;
             // `r > 0` also rejects NaN; `locate` returns None there and the splat drops r ≥ max_range.
             valid[i] = (point_class != 0) & (r > 0.0) & (r < max_range);
-            (qx[i], qy[i], qz[i]) = (x, y, z);
             // A squared horizontal distance below MIN_HORIZONTAL2 becomes NaN, which no pass-2 test accepts.
             let horizontal2 = if horizontal2 > MIN_HORIZONTAL2 { horizontal2 } else { f64::NAN };
             (x32[i], y32[i], z32[i], rho2_32[i]) = (x as f32, y as f32, z as f32, horizontal2 as f32);
@@ -447,10 +440,12 @@ impl PixelLocator {
             pixels[i] = if valid[i] { v * width + u } else { none };
             slow[i] = valid[i] & !certain;
         }
-        // The uncertain points: `locate`'s own loops (cos ε = z/r as there).
+        // The uncertain points: `locate`'s own loops (cos ε = z/r as there), on the point recomputed (the same
+        // bits; cheaper than keeping every point's f64 coordinates for the few that need them).
         for i in 0..n {
             if slow[i] {
-                pixels[i] = (self.row(qz[i] / ranges[i]) * w + self.column(qx[i], qy[i])) as u32;
+                let [x, y, z] = to_pano.apply(&point_in_world(i).0);
+                pixels[i] = (self.row(z / ranges[i]) * w + self.column(x, y)) as u32;
             }
         }
         debug_assert!(pixels.iter().all(|&p| p == none || (p as usize) < w * h));
