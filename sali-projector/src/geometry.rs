@@ -442,8 +442,14 @@ impl PixelLocator {
         }
         // The uncertain points: `locate`'s own loops (cos ε = z/r as there), on the point recomputed (the same
         // bits; cheaper than keeping every point's f64 coordinates for the few that need them).
-        for i in 0..n {
-            if slow[i] {
+        const GROUP: usize = 16;
+        for (g, group) in slow[..n].chunks(GROUP).enumerate() {
+            // Most groups have no uncertain point; testing a group at once is one vector compare.
+            if !group.iter().fold(false, |any, &s| any | s) {
+                continue;
+            }
+            for (k, _) in group.iter().enumerate().filter(|(_, s)| **s) {
+                let i = g * GROUP + k;
                 let [x, y, z] = to_pano.apply(&point_in_world(i).0);
                 pixels[i] = (self.row(z / ranges[i]) * w + self.column(x, y)) as u32;
             }
