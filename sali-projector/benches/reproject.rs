@@ -3,6 +3,7 @@
 //! in thread CPU time. The numpy peer on the same scene is `benches/numpy_peer.py`.
 
 use std::hint::black_box;
+use std::sync::Arc;
 use std::time::Duration;
 
 use criterion::measurement::{Measurement, ValueFormatter, WallTime};
@@ -30,7 +31,8 @@ fn pose(p: [f64; 4]) -> PanoPose {
 }
 
 /// Frames with semantics and RGB (no instance channel: the numpy peer carries class + RGB too).
-fn frames(size: PanoSize) -> Vec<PanoFrame> {
+/// Shared (`Arc`): the history keeps a reference, as an agent's history keeps the frames it was given.
+fn frames(size: PanoSize) -> Vec<Arc<PanoFrame>> {
     SOURCES
         .iter()
         .map(|&p| {
@@ -41,6 +43,7 @@ fn frames(size: PanoSize) -> Vec<PanoFrame> {
             };
             PanoFrame::new(size, *full.pose(), full.depth_m().to_vec(), full.semantic().to_vec())
                 .and_then(|f| f.with_channel(Channel::rgb(rgb)))
+                .map(Arc::new)
                 .expect("frame")
         })
         .collect()
@@ -59,10 +62,10 @@ impl Workspace {
         Self { history: History::new(SOURCES.len()), splatter: Splatter::new(size), guidance: Guidance::empty(size) }
     }
 
-    /// One step: unproject K new frames (evicting the K old ones) and splat them into the target.
-    fn reproject(&mut self, frames: &[PanoFrame], threads: Threads) -> usize {
+    /// One step: K new frames into the history (evicting the K old ones), unprojected and splatted into the target.
+    fn reproject(&mut self, frames: &[Arc<PanoFrame>], threads: Threads) -> usize {
         for f in frames {
-            self.history.push_frame(FrameKind::Real, f).expect("push");
+            self.history.push_frame(FrameKind::Real, Arc::clone(f)).expect("push");
         }
         self.history.render_into(&pose(TARGET), &mut self.splatter, threads, &mut self.guidance).expect("render");
         self.guidance.valid().iter().filter(|&&v| v).count()
@@ -73,7 +76,7 @@ impl Workspace {
 fn bench_pieces<M: Measurement>(
     group: &mut BenchmarkGroup<'_, M>,
     ws: &mut Workspace,
-    frames: &[PanoFrame],
+    frames: &[Arc<PanoFrame>],
     label: &str,
 ) {
     let mut clouds: Vec<PointCloud> = frames.iter().map(|f| f.unproject(Threads::Single)).collect();

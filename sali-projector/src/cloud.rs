@@ -88,17 +88,6 @@ impl ChannelData {
         }
     }
 
-    /// Sets `self` to a copy of `src`, reusing the allocation when the variants agree.
-    pub(crate) fn copy_from(&mut self, src: &Self) {
-        match (self, src) {
-            (Self::U8(d), Self::U8(s)) => d.clone_from(s),
-            (Self::U16(d), Self::U16(s)) => d.clone_from(s),
-            (Self::U32(d), Self::U32(s)) => d.clone_from(s),
-            (Self::F32(d), Self::F32(s)) => d.clone_from(s),
-            (d, s) => *d = s.clone(),
-        }
-    }
-
     /// Empties the buffer, keeping its allocation.
     pub(crate) fn clear(&mut self) {
         match self {
@@ -356,21 +345,6 @@ impl PanoFrame {
     pub(crate) fn pixel_row(&self, v: usize) -> PixelRow {
         let eps = self.size.row_polar(v);
         PixelRow { position: self.pose.position, sin_eps: eps.sin(), cos_eps: eps.cos() }
-    }
-
-    /// Copies `self` into `dst`, reusing its buffers where their types allow.
-    pub(crate) fn copy_into(&self, dst: &mut PanoFrame) {
-        dst.size = self.size;
-        dst.pose = self.pose;
-        dst.depth_m.clone_from(&self.depth_m);
-        dst.semantic.clone_from(&self.semantic);
-        dst.channels.truncate(self.channels.len());
-        for (d, s) in dst.channels.iter_mut().zip(&self.channels) {
-            d.name.clone_from(&s.name);
-            d.components = s.components;
-            d.data.copy_from(&s.data);
-        }
-        dst.channels.extend(self.channels[dst.channels.len()..].iter().cloned());
     }
 
     /// Appends row `v`'s classes and channels for the points of `row` (a plain copy when every pixel is valid).

@@ -13,8 +13,8 @@
 //! no real point reached. The crate does no IO except the PNG helpers in [`io`].
 //!
 //! For speed, keep a [`Splatter`] (scratch buffers and pixel tables) and a [`Guidance`] across calls
-//! ([`History::render_into`]); [`History::push_frame`] reuses the buffers of the frame it evicts. Fresh pages cost
-//! about as much as the projection itself.
+//! ([`History::render_into`]): fresh pages cost about as much as the projection itself. [`History::push_frame`]
+//! takes the frame by value or as an `Arc` and keeps it as pixels; the splat unprojects it on the fly.
 //!
 //! ```
 //! use nalgebra::Point3;
@@ -24,7 +24,7 @@
 //! let room = BoxRoom::new(Point3::new(-3.0, -2.0, 0.0), Point3::new(3.0, 4.0, 2.8));
 //! let seen = room.render(size, PanoPose::new(Point3::new(0.0, 0.0, 1.5), 0.0)?)?;
 //! let mut history = History::new(2);
-//! history.push_frame(FrameKind::Real, &seen)?;
+//! history.push_frame(FrameKind::Real, seen)?;
 //! let target = PanoPose::new(Point3::new(0.5, 1.0, 1.5), 0.3)?;
 //! let guidance = history.render(&target, &mut Splatter::new(size), Threads::Single)?;
 //! assert!(guidance.valid().iter().filter(|&&v| v).count() > size.pixels() / 2);

@@ -2,6 +2,7 @@
 //! accumulation, and the guidance bundle the imagination models take.
 
 use std::collections::VecDeque;
+use std::sync::Arc;
 
 use nalgebra::Point3;
 use rayon::prelude::*;
@@ -730,9 +731,9 @@ impl Locate<'_> {
 
 /// The last K frames (real and imagined): Pathdreamer's memory, bounded.
 ///
-/// Frames added with [`Self::push_frame`] are kept as pixels and unprojected on the fly by each render (the
-/// same points as [`PanoFrame::unproject`], bit for bit, without writing and re-reading a world-frame cloud);
-/// clouds added with [`Self::push`] are kept as they are.
+/// Frames added with [`Self::push_frame`] are kept as pixels (shared, not copied) and unprojected on the fly by
+/// each render (the same points as [`PanoFrame::unproject`], bit for bit, without writing and re-reading a
+/// world-frame cloud); clouds added with [`Self::push`] are kept as they are.
 #[derive(Debug, Clone)]
 pub struct History {
     max_frames: usize,
@@ -745,7 +746,7 @@ enum Memory {
     Cloud(PointCloud),
     /// A frame and its [`PanoFrame::column_directions`].
     Frame {
-        frame: PanoFrame,
+        frame: Arc<PanoFrame>,
         columns: Vec<[f64; 2]>,
     },
 }
@@ -792,24 +793,19 @@ impl History {
         Ok(())
     }
 
-    /// Adds a copy of a frame, reusing the buffers of the frame it evicts; errors (keeping every frame) if its
-    /// channels differ from the frames already held.
-    pub fn push_frame(&mut self, kind: FrameKind, frame: &PanoFrame) -> Result<()> {
+    /// Adds a frame (moved in, or shared through an [`Arc`]: it is not copied); errors (keeping every frame) if
+    /// its channels differ from the frames already held.
+    pub fn push_frame(&mut self, kind: FrameKind, frame: impl Into<Arc<PanoFrame>>) -> Result<()> {
+        let frame = frame.into();
         self.check_layout(frame.layout())?;
+        // The evicted frame's column buffer is reused.
         let evicted = if self.frames.len() >= self.max_frames { self.frames.pop_front() } else { None };
-        let memory = match evicted {
-            Some((_, Memory::Frame { frame: mut kept, mut columns })) => {
-                frame.copy_into(&mut kept);
-                kept.column_directions(&mut columns);
-                Memory::Frame { frame: kept, columns }
-            }
-            _ => {
-                let mut columns = Vec::new();
-                frame.column_directions(&mut columns);
-                Memory::Frame { frame: frame.clone(), columns }
-            }
+        let mut columns = match evicted {
+            Some((_, Memory::Frame { columns, .. })) => columns,
+            _ => Vec::new(),
         };
-        self.push_memory(kind, memory);
+        frame.column_directions(&mut columns);
+        self.push_memory(kind, Memory::Frame { frame, columns });
         Ok(())
     }
 

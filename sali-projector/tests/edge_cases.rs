@@ -260,7 +260,7 @@ fn reused_buffers_give_the_same_bundle_as_fresh_ones() -> TestResult {
         assert_eq!(out, fresh, "{threads:?}");
         assert_eq!(out.valid().iter().filter(|&&v| v).count(), 2);
     }
-    // History reuses the evicted frame's buffers: same result as a history that only ever held the last two.
+    // Evicting the oldest frame: the same result as a history that only ever held the last two.
     let poses = [(0.0, 0.0, 0.0), (1.0, 0.5, 1.2), (-1.0, 1.0, -2.0)];
     let frames: Vec<PanoFrame> = poses
         .iter()
@@ -269,7 +269,7 @@ fn reused_buffers_give_the_same_bundle_as_fresh_ones() -> TestResult {
     let mut reused = History::new(2);
     let mut fresh = History::new(2);
     for f in &frames {
-        reused.push_frame(FrameKind::Real, f)?;
+        reused.push_frame(FrameKind::Real, f.clone())?;
     }
     for f in &frames[1..] {
         fresh.push(FrameKind::Real, f.unproject(Threads::Single))?;

@@ -98,7 +98,7 @@ fn frame_on_disk_to_guidance_on_disk() -> TestResult {
     };
     let frame = read_frame(&paths, pose)?;
     let mut history = History::new(1);
-    history.push_frame(FrameKind::Real, &frame)?;
+    history.push_frame(FrameKind::Real, frame)?;
     let guidance = history.render(&pose, &mut Splatter::new(size), Threads::Single)?;
     let out = dir.path().join("out");
     let written = write_guidance(&out, &guidance)?;

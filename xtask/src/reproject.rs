@@ -67,16 +67,17 @@ pub fn run(args: ReprojectArgs) -> anyhow::Result<()> {
         Some(h) => PanoSize::new(h).context("--height")?,
         None => frame.size(),
     };
+    let source_size = frame.size();
     let mut history = History::new(1);
-    history.push_frame(FrameKind::Real, &frame)?;
+    history.push_frame(FrameKind::Real, frame)?;
     let guidance = history.render(&tgt, &mut Splatter::new(size), Threads::default())?;
     let written = write_guidance(&args.out, &guidance)
         .with_context(|| format!("writing the guidance to {}", args.out.display()))?;
     let valid = guidance.valid().iter().filter(|&&v| v).count();
     println!(
         "reprojected {}×{} → {}×{}: {valid} of {} target pixels filled ({:.1} %)",
-        frame.size().height(),
-        frame.size().width(),
+        source_size.height(),
+        source_size.width(),
         size.height(),
         size.width(),
         size.pixels(),

@@ -290,7 +290,7 @@ fn fast_paths_equal_the_scalar_reference_bit_for_bit() {
                 [FrameKind::Real, FrameKind::Imagined, FrameKind::Imagined]
             };
             for (frame, kind) in frames.iter().zip(kinds) {
-                history.push_frame(kind, frame).expect("push frame");
+                history.push_frame(kind, frame.clone()).expect("push frame");
             }
             history.push(FrameKind::Real, clouds[3].clone()).expect("push cloud");
             for threads in [Threads::Single, Threads::Rayon] {
