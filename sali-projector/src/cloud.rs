@@ -297,7 +297,7 @@ impl PanoFrame {
     pub(crate) fn unproject_with(&self, threads: Threads, cloud: &mut PointCloud, arch: pulp::Arch) {
         let h = self.size.height();
         let mut columns = Vec::new();
-        self.column_directions(&mut columns);
+        self.column_directions(&mut ColumnTable::default(), &mut columns);
         cloud.points_in_world.clear();
         cloud.semantic.clear();
         if cloud.layout() == self.layout() {
@@ -329,15 +329,13 @@ impl PanoFrame {
     }
 
     /// Sets `columns` to each column's world-frame horizontal direction (cos, sin of φ(u) − ψ), the per-column
-    /// factor of [`PixelRow::point_in_world`].
-    pub(crate) fn column_directions(&self, columns: &mut Vec<[f64; 2]>) {
+    /// factor of [`PixelRow::point_in_world`]; `table` caches the heading-free (cos φ, sin φ).
+    pub(crate) fn column_directions(&self, table: &mut ColumnTable, columns: &mut Vec<[f64; 2]>) {
         let (cos_psi, sin_psi) = self.pose.heading_cos_sin();
         columns.clear();
-        columns.extend((0..self.size.width()).map(|u| {
-            let phi = self.size.column_phi(u);
-            let (c, s) = (phi.cos(), phi.sin());
-            [cos_psi * c + sin_psi * s, -sin_psi * c + cos_psi * s]
-        }));
+        columns.extend(
+            table.cos_sin_phi(self.size).iter().map(|&[c, s]| [cos_psi * c + sin_psi * s, -sin_psi * c + cos_psi * s]),
+        );
     }
 
     /// The per-row factors of row `v`'s unprojection.
@@ -376,6 +374,28 @@ struct RowPoints {
     /// Their pixel indices; left empty when every pixel of the row is valid.
     pixels: Vec<u32>,
     all_valid: bool,
+}
+
+/// (cos φ(u), sin φ(u)) of every column of the last panorama width asked for: the trigonometry of
+/// [`PanoFrame::column_directions`], which only the heading's rotation changes from frame to frame.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct ColumnTable {
+    size: Option<PanoSize>,
+    cos_sin_phi: Vec<[f64; 2]>,
+}
+
+impl ColumnTable {
+    fn cos_sin_phi(&mut self, size: PanoSize) -> &[[f64; 2]] {
+        if self.size != Some(size) {
+            self.cos_sin_phi.clear();
+            self.cos_sin_phi.extend((0..size.width()).map(|u| {
+                let phi = size.column_phi(u);
+                [phi.cos(), phi.sin()]
+            }));
+            self.size = Some(size);
+        }
+        &self.cos_sin_phi
+    }
 }
 
 /// The per-row factors of a frame's unprojection: p_world = t + r·(sin ε·cos(φ−ψ), sin ε·sin(φ−ψ), cos ε)

@@ -8,7 +8,7 @@ use nalgebra::Point3;
 use rayon::prelude::*;
 
 use crate::Threads;
-use crate::cloud::{Channel, ChannelData, PanoFrame, PointCloud, RGB, is_point};
+use crate::cloud::{Channel, ChannelData, ColumnTable, PanoFrame, PointCloud, RGB, is_point};
 use crate::error::{ProjectorError, Result};
 use crate::geometry::{
     DEPTH_SCALE_M, LOCATE_BATCH, LocateScratch, PanoFromWorld, PanoPose, PanoSize, PixelLocator, Z_TOLERANCE_M,
@@ -738,6 +738,7 @@ impl Locate<'_> {
 pub struct History {
     max_frames: usize,
     frames: VecDeque<(FrameKind, Memory)>,
+    columns: ColumnTable,
 }
 
 /// One remembered frame.
@@ -767,7 +768,7 @@ impl Memory {
 impl History {
     /// An empty history keeping at most `max_frames` frames (the oldest is dropped first).
     pub fn new(max_frames: usize) -> Self {
-        Self { max_frames, frames: VecDeque::with_capacity(max_frames + 1) }
+        Self { max_frames, frames: VecDeque::with_capacity(max_frames + 1), columns: ColumnTable::default() }
     }
 
     fn check_layout(&self, layout: String) -> Result<()> {
@@ -804,7 +805,7 @@ impl History {
             Some((_, Memory::Frame { columns, .. })) => columns,
             _ => Vec::new(),
         };
-        frame.column_directions(&mut columns);
+        frame.column_directions(&mut self.columns, &mut columns);
         self.push_memory(kind, Memory::Frame { frame, columns });
         Ok(())
     }
