@@ -164,6 +164,66 @@ impl ChannelData {
     }
 }
 
+/// A channel whose elements fit in 24 bits (1–3 bytes, or one u16): the splat can carry the winning point's
+/// element in the low bits of its z-buffer key instead of gathering it afterwards.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum SmallValues<'a> {
+    /// 1–3 bytes per element (RGB: 3), little-endian in the value.
+    Bytes(&'a [u8], usize),
+    U16(&'a [u16]),
+}
+
+impl ChannelData {
+    /// The channel as [`SmallValues`], if an element of `components` values fits in 24 bits.
+    pub(crate) fn small_values(&self, components: usize) -> Option<SmallValues<'_>> {
+        match (self, components) {
+            (Self::U8(d), 1..=3) => Some(SmallValues::Bytes(d, components)),
+            (Self::U16(d), 1) => Some(SmallValues::U16(d)),
+            _ => None,
+        }
+    }
+
+    /// Sets `self` to one element of `components` values per value (the inverse of [`Self::small_values`]);
+    /// keeps the allocation.
+    pub(crate) fn set_from_small_values(&mut self, values: &[u32], components: usize) {
+        match self {
+            Self::U8(d) if components == 3 => {
+                d.resize(values.len() * 3, 0);
+                // A fixed-width loop for RGB: the general one below runs an inner loop per element.
+                for (e, &v) in d.chunks_exact_mut(3).zip(values) {
+                    e.copy_from_slice(&[v as u8, (v >> 8) as u8, (v >> 16) as u8]);
+                }
+            }
+            Self::U8(d) => {
+                d.resize(values.len() * components, 0);
+                for (e, &v) in d.chunks_exact_mut(components).zip(values) {
+                    for (k, b) in e.iter_mut().enumerate() {
+                        *b = (v >> (8 * k)) as u8;
+                    }
+                }
+            }
+            Self::U16(d) => {
+                d.clear();
+                d.extend(values.iter().map(|&v| v as u16));
+            }
+            // Only the variants `small_values` accepts are carried.
+            Self::U32(_) | Self::F32(_) => {}
+        }
+    }
+}
+
+impl SmallValues<'_> {
+    /// Element `i` as a value below 2^24.
+    #[inline(always)]
+    pub(crate) fn get(&self, i: usize) -> u32 {
+        match *self {
+            Self::Bytes(d, 3) => u32::from(d[3 * i]) | (u32::from(d[3 * i + 1]) << 8) | (u32::from(d[3 * i + 2]) << 16),
+            Self::Bytes(d, c) => (0..c).fold(0, |v, k| v | (u32::from(d[c * i + k]) << (8 * k))),
+            Self::U16(d) => u32::from(d[i]),
+        }
+    }
+}
+
 /// A named attribute channel (RGB, instance ids, features, …) carried from pixels to points to guidance pixels.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Channel {

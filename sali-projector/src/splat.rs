@@ -8,7 +8,7 @@ use nalgebra::Point3;
 use rayon::prelude::*;
 
 use crate::Threads;
-use crate::cloud::{Channel, ChannelData, ColumnTable, PanoFrame, PointCloud, RGB, is_point};
+use crate::cloud::{Channel, ChannelData, ColumnTable, PanoFrame, PointCloud, RGB, SmallValues, is_point};
 use crate::error::{ProjectorError, Result};
 use crate::geometry::{
     DEPTH_SCALE_M, LOCATE_BATCH, LocateScratch, PanoFromWorld, PanoPose, PanoSize, PixelLocator, Z_TOLERANCE_M,
@@ -203,9 +203,10 @@ impl Splatter {
                 return Err(ProjectorError::TooManyPoints { points, max: MAX_POINTS_PER_TIER });
             }
         }
+        let tail = all.first().map_or(KeyTail::Index, |first| KeyTail::for_channels(first.channels()));
         let Self { locator, real: real_z, imagined: imagined_z, points, winners, arch } = self;
-        real_z.build(real, target, locator, None, threads, *arch);
-        imagined_z.build(imagined, target, locator, Some(&real_z.cells), threads, *arch);
+        real_z.build(real, target, locator, None, tail, threads, *arch);
+        imagined_z.build(imagined, target, locator, Some(&real_z.cells), tail, threads, *arch);
 
         let size = locator.size();
         let n = size.pixels();
@@ -226,6 +227,7 @@ impl Splatter {
             valid: &mut out.valid[..n],
             imagined_out: &mut out.imagined[..n],
             points: &mut points[..n],
+            tail,
         });
         let starts: Vec<u32> = all
             .iter()
@@ -235,7 +237,9 @@ impl Splatter {
                 Some(start)
             })
             .collect();
-        arch.dispatch(Decode { starts: &starts, points: &points[..n], winners: &mut winners[..n] });
+        if tail == KeyTail::Index {
+            arch.dispatch(Decode { starts: &starts, points: &points[..n], winners: &mut winners[..n] });
+        }
         let layout = all.first().map(|c| c.layout()).unwrap_or_default();
         let out_layout = out.channels.iter().map(Channel::layout).collect::<Vec<_>>().join(",");
         if layout != out_layout {
@@ -250,8 +254,12 @@ impl Splatter {
                 .unwrap_or_default();
         }
         for (c, channel) in out.channels.iter_mut().enumerate() {
-            let sources: Vec<&ChannelData> = all.iter().map(|source| &source.channels()[c].data).collect();
-            channel.data.fill_winners(&sources, winners, channel.components);
+            if let KeyTail::Value { components } = tail {
+                channel.data.set_from_small_values(&points[..n], components);
+            } else {
+                let sources: Vec<&ChannelData> = all.iter().map(|source| &source.channels()[c].data).collect();
+                channel.data.fill_winners(&sources, winners, channel.components);
+            }
         }
         Ok(())
     }
@@ -313,20 +321,54 @@ impl Guidance {
     }
 }
 
-/// Winner key: class (8 bits) | inverted f32 range (31 bits) | inverted point index (25 bits).
-/// The maximum key is the largest class, then the nearest point, then the earliest point: a total order, so
-/// the result does not depend on thread scheduling. 0 means empty (void points never write).
+/// Winner key: class (8 bits) | inverted f32 range (31 bits) | tail (25 bits), where the tail is the inverted
+/// point index ([`KeyTail::Index`]) or the point's value of the only channel ([`KeyTail::Value`]).
+/// The maximum key is the largest class, then the nearest point, then the earliest point (or the largest value):
+/// a total order, so the result does not depend on thread scheduling. 0 means empty (void points never write).
 #[inline(always)]
-fn winner_key(class: u8, range_m: f64, point: usize) -> u64 {
+fn winner_key(class: u8, range_m: f64, tail: u64) -> u64 {
     let range_bits = u64::from((range_m as f32).to_bits() & 0x7FFF_FFFF);
     let inverted_range = 0x7FFF_FFFF - range_bits;
-    let inverted_point = (MAX_POINTS_PER_TIER - 1 - point) as u64;
-    (u64::from(class) << 56) | (inverted_range << 25) | inverted_point
+    (u64::from(class) << 56) | (inverted_range << 25) | tail
+}
+
+/// The key tail of point `point` of a tier in [`KeyTail::Index`] mode: earlier points rank higher.
+#[inline(always)]
+fn inverted_index(point: usize) -> u64 {
+    (MAX_POINTS_PER_TIER - 1 - point) as u64
+}
+
+/// What the low 25 bits of the winner keys hold.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum KeyTail {
+    /// The inverted point index: ties go to the earliest point, and the merge finds each pixel's winner, whose
+    /// channels are then gathered from its source.
+    Index,
+    /// The point's element of the only channel, which fits in 24 bits (RGB, say): ties go to the larger value
+    /// (as Pathdreamer's per-channel maximum would pick among equals), and the merge reads the channel straight
+    /// from the key, with no gather.
+    Value { components: usize },
+}
+
+impl KeyTail {
+    /// `Value` when the sources carry exactly one channel and it fits (see [`ChannelData::small_values`]).
+    fn for_channels(channels: &[Channel]) -> Self {
+        match channels {
+            [only] if only.data.small_values(only.components).is_some() => Self::Value { components: only.components },
+            _ => Self::Index,
+        }
+    }
 }
 
 #[inline(always)]
 fn key_class(key: u64) -> u8 {
     (key >> 56) as u8
+}
+
+/// The channel value of a [`KeyTail::Value`] key.
+#[inline(always)]
+fn key_value(key: u64) -> u32 {
+    (key & 0xFF_FFFF) as u32
 }
 
 #[inline(always)]
@@ -361,6 +403,7 @@ impl ZBuffer {
         target: &PanoPose,
         locator: &PixelLocator,
         blocked: Option<&[Cell]>,
+        tail: KeyTail,
         threads: Threads,
         arch: pulp::Arch,
     ) {
@@ -413,7 +456,7 @@ impl ZBuffer {
             }
         }
         // Winner among the points within the tolerance of the front surface; the same pass for both thread modes.
-        arch.dispatch(KeyPass { clouds, offsets, pixels, ranges, cells });
+        arch.dispatch(KeyPass { clouds, offsets, pixels, ranges, cells, tail });
     }
 }
 
@@ -474,14 +517,53 @@ struct KeyPass<'b> {
     pixels: &'b [u32],
     ranges: &'b [f64],
     cells: &'b mut [Cell],
+    tail: KeyTail,
 }
 
 impl pulp::WithSimd for KeyPass<'_> {
     type Output = ();
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _: S) {
-        key_pass(self.clouds, self.offsets, self.pixels, self.ranges, self.cells)
+        let Self { clouds, offsets, pixels, ranges, cells, tail } = self;
+        for (cloud, &offset) in clouds.iter().zip(offsets) {
+            let points = TierPoints {
+                pixels: &pixels[offset..offset + cloud.len()],
+                ranges: &ranges[offset..offset + cloud.len()],
+                classes: cloud.semantic(),
+            };
+            let values = match tail {
+                KeyTail::Index => None,
+                KeyTail::Value { components } => cloud.channels()[0].data.small_values(components),
+            };
+            // One monomorphic loop per tail; each fills a batch's tails in a loop of its own over the batch's slice.
+            match values {
+                None => key_pass(points, cells, |first, tails| {
+                    for (i, t) in tails.iter_mut().enumerate() {
+                        *t = inverted_index(offset + first + i);
+                    }
+                }),
+                Some(SmallValues::Bytes(d, 3)) => key_pass(points, cells, |first, tails| {
+                    let rgb = &d[3 * first..3 * (first + tails.len())];
+                    for (t, c) in tails.iter_mut().zip(rgb.chunks_exact(3)) {
+                        *t = u64::from(c[0]) | (u64::from(c[1]) << 8) | (u64::from(c[2]) << 16);
+                    }
+                }),
+                Some(other) => key_pass(points, cells, |first, tails| {
+                    for (i, t) in tails.iter_mut().enumerate() {
+                        *t = u64::from(other.get(first + i));
+                    }
+                }),
+            }
+        }
     }
+}
+
+/// One source's located points, as the key pass reads them.
+#[derive(Clone, Copy)]
+struct TierPoints<'a> {
+    pixels: &'a [u32],
+    ranges: &'a [f64],
+    classes: &'a [u8],
 }
 
 /// Single-threaded locate of a whole tier, lowering zmin right after each batch, while it is still in L1.
@@ -501,26 +583,25 @@ fn locate_tier(
     }
 }
 
-/// `keys[p] = max(keys[p], key)` for every point within the tolerance of its pixel's front surface.
+/// `keys[p] = max(keys[p], key)` for every point of a source within the tolerance of its pixel's front surface;
+/// `tails(first, out)` sets the key tails of the source's points `first..first + out.len()`.
 #[inline(always)]
-fn key_pass(clouds: &[Source<'_>], offsets: &[usize], pixels: &[u32], ranges: &[f64], cells: &mut [Cell]) {
-    let mut keys = [0u64; LOCATE_BATCH];
-    for (cloud, &offset) in clouds.iter().zip(offsets) {
-        let px = &pixels[offset..offset + cloud.len()];
-        let rg = &ranges[offset..offset + cloud.len()];
-        let batches = px.chunks(LOCATE_BATCH).zip(rg.chunks(LOCATE_BATCH)).zip(cloud.semantic().chunks(LOCATE_BATCH));
-        for (k, ((px, rg), classes)) in batches.enumerate() {
-            // The keys first, in a loop of their own that vectorises; then the scattered updates.
-            let first = offset + k * LOCATE_BATCH;
-            for (i, (key, (&r, &class))) in keys.iter_mut().zip(rg.iter().zip(classes)).enumerate() {
-                *key = winner_key(class, r, first + i);
-            }
-            for ((&p, &r), &key) in px.iter().zip(rg).zip(&keys) {
-                let cell = &mut cells[p as usize];
-                let front = r < f64::from_bits(cell.zmin_bits) + Z_TOLERANCE_M;
-                // Points that cannot write go to the spare slot, so no branch is needed here.
-                cell.key = cell.key.max(if front { key } else { 0 });
-            }
+fn key_pass(points: TierPoints<'_>, cells: &mut [Cell], tails: impl Fn(usize, &mut [u64])) {
+    let TierPoints { pixels, ranges, classes } = points;
+    let (mut keys, mut tail) = ([0u64; LOCATE_BATCH], [0u64; LOCATE_BATCH]);
+    let batches = pixels.chunks(LOCATE_BATCH).zip(ranges.chunks(LOCATE_BATCH)).zip(classes.chunks(LOCATE_BATCH));
+    for (k, ((px, rg), classes)) in batches.enumerate() {
+        // The keys first, in loops of their own that vectorise; then the scattered updates.
+        let tail = &mut tail[..px.len()];
+        tails(k * LOCATE_BATCH, tail);
+        for (key, ((&r, &class), &t)) in keys.iter_mut().zip(rg.iter().zip(classes).zip(tail.iter())) {
+            *key = winner_key(class, r, t);
+        }
+        for ((&p, &r), &key) in px.iter().zip(rg).zip(&keys) {
+            let cell = &mut cells[p as usize];
+            let front = r < f64::from_bits(cell.zmin_bits) + Z_TOLERANCE_M;
+            // Points that cannot write go to the spare slot, so no branch is needed here.
+            cell.key = cell.key.max(if front { key } else { 0 });
         }
     }
 }
@@ -590,8 +671,10 @@ struct Merge<'a> {
     semantic: &'a mut [u8],
     valid: &'a mut [bool],
     imagined_out: &'a mut [bool],
-    /// Each pixel's winner as a point index over all sources; u32::MAX where empty.
+    /// Each pixel's winner as a point index over all sources (u32::MAX where empty); with
+    /// [`KeyTail::Value`], its channel value (0 where empty).
     points: &'a mut [u32],
+    tail: KeyTail,
 }
 
 impl pulp::WithSimd for Merge<'_> {
@@ -599,14 +682,19 @@ impl pulp::WithSimd for Merge<'_> {
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _: S) {
         // Without imagined clouds the merge need not read that tier's cells at all.
-        if self.imagined.active() { self.run::<true>() } else { self.run::<false>() }
+        match (self.imagined.active(), self.tail == KeyTail::Index) {
+            (true, true) => self.run::<true, true>(),
+            (true, false) => self.run::<true, false>(),
+            (false, true) => self.run::<false, true>(),
+            (false, false) => self.run::<false, false>(),
+        }
     }
 }
 
 impl Merge<'_> {
     #[inline(always)]
-    fn run<const IMAGINED: bool>(self) {
-        let Self { real, imagined, depth_m, semantic, valid, imagined_out, points } = self;
+    fn run<const IMAGINED: bool, const INDEX: bool>(self) {
+        let Self { real, imagined, depth_m, semantic, valid, imagined_out, points, .. } = self;
         let n = depth_m.len();
         let (real_cells, imagined_cells) = (&real.cells[..n], &imagined.cells[..n]);
         let (semantic, valid, imagined_out, points) =
@@ -621,8 +709,12 @@ impl Merge<'_> {
             semantic[i] = key_class(cell.key);
             valid[i] = ok;
             imagined_out[i] = ok & !from_real;
-            let base = if from_real { real.base } else { imagined.base };
-            points[i] = if ok { base + key_point(cell.key) as u32 } else { u32::MAX };
+            points[i] = if INDEX {
+                let base = if from_real { real.base } else { imagined.base };
+                if ok { base + key_point(cell.key) as u32 } else { u32::MAX }
+            } else {
+                key_value(cell.key)
+            };
         }
     }
 }

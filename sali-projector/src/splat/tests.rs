@@ -77,21 +77,36 @@ fn reference_unproject(frame: &PanoFrame) -> PointCloud {
     cloud
 }
 
-/// One tier of the earlier scalar z-buffer: (zmin, key) per pixel, and the tier's cloud offsets.
+/// The key tail of a cloud's point: with exactly one channel of at most 24 bits, the point's value of it (bytes
+/// little-endian); otherwise None (the inverted point index is used).
+fn reference_value(cloud: &PointCloud, local: usize) -> Option<u64> {
+    match cloud.channels() {
+        [only] => match (&only.data, only.components) {
+            (ChannelData::U8(d), c @ 1..=3) => Some((0..c).map(|k| u64::from(d[c * local + k]) << (8 * k)).sum()),
+            (ChannelData::U16(d), 1) => Some(u64::from(d[local])),
+            _ => None,
+        },
+        _ => None,
+    }
+}
+
+/// One tier of the earlier scalar z-buffer: (zmin, key, winning point) per pixel, and the tier's cloud offsets.
 fn reference_tier(
     clouds: &[&PointCloud],
     target: &PanoPose,
     locator: &PixelLocator,
     blocked: Option<&[u64]>,
-) -> (Vec<f64>, Vec<u64>, Vec<usize>) {
+) -> (Vec<f64>, Vec<u64>, Vec<usize>, Vec<usize>) {
     let (n, w) = (locator.size().pixels(), locator.size().width());
     let (cos_psi, sin_psi) = target.heading_cos_sin();
     let t = target.position;
     let mut hits = Vec::new();
+    let mut tails = Vec::new();
     let mut offsets = Vec::new();
     for cloud in clouds {
         offsets.push(hits.len());
-        for (p, &class) in cloud.points_in_world().iter().zip(cloud.semantic()) {
+        for (local, (p, &class)) in cloud.points_in_world().iter().zip(cloud.semantic()).enumerate() {
+            tails.push(reference_value(cloud, local).unwrap_or((MAX_POINTS_PER_TIER - 1 - hits.len()) as u64));
             let (dx, dy) = (p.x - t.x, p.y - t.y);
             let q = Point3::new(cos_psi * dx - sin_psi * dy, sin_psi * dx + cos_psi * dy, p.z - t.z);
             let hit = match locator.locate(&q) {
@@ -108,15 +123,19 @@ fn reference_tier(
     for &(pixel, _, r) in hits.iter().flatten() {
         zmin[pixel] = zmin[pixel].min(r);
     }
-    let mut keys = vec![0u64; n];
+    let (mut keys, mut winners) = (vec![0u64; n], vec![0usize; n]);
     for (point, hit) in hits.iter().enumerate() {
         if let Some((pixel, class, r)) = *hit
             && r < zmin[pixel] + Z_TOLERANCE_M
         {
-            keys[pixel] = keys[pixel].max(winner_key(class, r, point));
+            let key = winner_key(class, r, tails[point]);
+            // Equal keys (same class, range and value) give the same guidance: keep the first.
+            if key > keys[pixel] {
+                (keys[pixel], winners[pixel]) = (key, point);
+            }
         }
     }
-    (zmin, keys, offsets)
+    (zmin, keys, winners, offsets)
 }
 
 /// The earlier scalar splat and merge.
@@ -128,15 +147,16 @@ fn reference_splat(
 ) -> Guidance {
     let size = locator.size();
     let n = size.pixels();
-    let (real_z, real_keys, real_offsets) = reference_tier(real, target, locator, None);
-    let (imagined_z, imagined_keys, imagined_offsets) = reference_tier(imagined, target, locator, Some(&real_keys));
+    let (real_z, real_keys, real_points, real_offsets) = reference_tier(real, target, locator, None);
+    let (imagined_z, imagined_keys, imagined_points, imagined_offsets) =
+        reference_tier(imagined, target, locator, Some(&real_keys));
     let mut out = Guidance::empty(size);
     let mut winners = vec![(u32::MAX, 0u32); n];
     for i in 0..n {
-        let (zmin, key, offsets, slot_base, from_imagined) = if !real.is_empty() && real_keys[i] != 0 {
-            (real_z[i], real_keys[i], &real_offsets, 0, false)
+        let (zmin, key, point, offsets, slot_base, from_imagined) = if !real.is_empty() && real_keys[i] != 0 {
+            (real_z[i], real_keys[i], real_points[i], &real_offsets, 0, false)
         } else if !imagined.is_empty() && imagined_keys[i] != 0 {
-            (imagined_z[i], imagined_keys[i], &imagined_offsets, real.len(), true)
+            (imagined_z[i], imagined_keys[i], imagined_points[i], &imagined_offsets, real.len(), true)
         } else {
             continue;
         };
@@ -144,7 +164,6 @@ fn reference_splat(
         out.semantic[i] = key_class(key);
         out.valid[i] = true;
         out.imagined[i] = from_imagined;
-        let point = key_point(key);
         let cloud = offsets.partition_point(|&o| o <= point) - 1;
         winners[i] = ((slot_base + cloud) as u32, (point - offsets[cloud]) as u32);
     }
@@ -247,6 +266,14 @@ fn border_cloud(target: &PanoPose, size: PanoSize, channels: &[Channel]) -> Poin
     cloud
 }
 
+/// The frame with its RGB channel only.
+fn rgb_only(frame: &PanoFrame) -> PanoFrame {
+    let rgb = frame.channels().iter().find(|c| c.name == RGB).expect("rgb channel").clone();
+    PanoFrame::new(frame.size(), *frame.pose(), frame.depth_m().to_vec(), frame.semantic().to_vec())
+        .and_then(|f| f.with_channel(rgb))
+        .expect("frame")
+}
+
 #[test]
 fn fast_paths_equal_the_scalar_reference_bit_for_bit() {
     let mut rng = Rng(0x5A11_0003);
@@ -255,6 +282,9 @@ fn fast_paths_equal_the_scalar_reference_bit_for_bit() {
         let locator = PixelLocator::new(size);
         for scene in 0..scenes {
             let (frames, target) = random_scene(&mut rng, size, 3);
+            // Odd scenes carry RGB only, which rides in the z-buffer key (KeyTail::Value); even ones RGB and
+            // instance ids, gathered from the winners (KeyTail::Index).
+            let frames = if scene % 2 == 1 { frames.iter().map(rgb_only).collect() } else { frames };
             let mut clouds = Vec::new();
             for frame in &frames {
                 let reference = reference_unproject(frame);
