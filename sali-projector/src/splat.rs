@@ -205,8 +205,9 @@ impl Splatter {
         }
         let tail = all.first().map_or(KeyTail::Index, |first| KeyTail::for_channels(first.channels()));
         let Self { locator, real: real_z, imagined: imagined_z, points, winners, arch } = self;
-        real_z.build(real, target, locator, None, tail, threads, *arch);
-        imagined_z.build(imagined, target, locator, Some(&real_z.cells), tail, threads, *arch);
+        real_z.build(real, target, locator, Tier { blocked: None, tail }, threads, *arch);
+        let tier = Tier { blocked: Some(&real_z.cells), tail };
+        imagined_z.build(imagined, target, locator, tier, threads, *arch);
 
         let size = locator.size();
         let n = size.pixels();
@@ -338,6 +339,14 @@ fn inverted_index(point: usize) -> u64 {
     (MAX_POINTS_PER_TIER - 1 - point) as u64
 }
 
+/// How a tier is built.
+#[derive(Debug, Clone, Copy)]
+struct Tier<'a> {
+    /// The real tier's cells, for the imagined tier: its points only land where no real point won.
+    blocked: Option<&'a [Cell]>,
+    tail: KeyTail,
+}
+
 /// What the low 25 bits of the winner keys hold.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum KeyTail {
@@ -402,11 +411,11 @@ impl ZBuffer {
         clouds: &[Source<'_>],
         target: &PanoPose,
         locator: &PixelLocator,
-        blocked: Option<&[Cell]>,
-        tail: KeyTail,
+        tier: Tier<'_>,
         threads: Threads,
         arch: pulp::Arch,
     ) {
+        let Tier { blocked, tail } = tier;
         let n = locator.size().pixels();
         if clouds.is_empty() {
             // An empty tier reads as all-empty keys: reset once, then keep (the merge reads it without a branch).
