@@ -402,8 +402,11 @@ struct ZBuffer {
 
 impl ZBuffer {
     /// The first `n` pixels' keys and zmin, and where the tier's points start in the index over all sources.
-    fn view(&self, n: usize, base: u32) -> TierView<'_> {
-        TierView { cells: &self.cells[..n], offsets: &self.offsets, base }
+    /// The merge's view; the merge resets the cells it reads, so the tier is clean afterwards (only its spare
+    /// slot is reset by the next build).
+    fn view(&mut self, n: usize, base: u32) -> TierView<'_> {
+        self.dirty = false;
+        TierView { cells: &mut self.cells[..n], offsets: &self.offsets, base }
     }
 
     fn build(
@@ -417,19 +420,19 @@ impl ZBuffer {
     ) {
         let Tier { blocked, tail } = tier;
         let n = locator.size().pixels();
+        let clean = !self.dirty && self.cells.len() == n + 1;
+        self.offsets.clear();
         if clouds.is_empty() {
-            // An empty tier reads as all-empty keys: reset once, then keep (the merge reads it without a branch).
-            if self.dirty || self.cells.len() != n + 1 {
+            // An empty tier reads as all-empty keys: reset if needed, then keep (the merge reads it without a branch).
+            if !clean {
                 self.cells.clear();
                 self.cells.resize(n + 1, Cell::EMPTY);
-                self.offsets.clear();
                 self.dirty = false;
             }
             return;
         }
         self.dirty = true;
         let spare = n as u32;
-        self.offsets.clear();
         let mut total = 0;
         for c in clouds {
             self.offsets.push(total);
@@ -442,8 +445,13 @@ impl ZBuffer {
         // Every element is overwritten below, so only a size change costs a fill.
         pixels.resize(total, spare);
         ranges.resize(total, 0.0);
-        cells.clear();
-        cells.resize(n + 1, Cell::EMPTY);
+        if clean {
+            // The last merge reset every pixel's cell; only the spare slot still holds points.
+            cells[n] = Cell::EMPTY;
+        } else {
+            cells.clear();
+            cells.resize(n + 1, Cell::EMPTY);
+        }
         let cells = &mut cells[..n + 1];
         let locate = Locate { locator, to_pano, max_range, spare, blocked: blocked.map(|b| &b[..n + 1]) };
         // Code inlined into a dispatch is compiled for the best instruction set the CPU has (AVX-512, AVX2 or
@@ -617,7 +625,8 @@ fn key_pass(points: TierPoints<'_>, cells: &mut [Cell], tails: impl Fn(usize, &m
 
 /// A built tier, as the merge reads it.
 struct TierView<'a> {
-    cells: &'a [Cell],
+    /// Read, then reset to empty.
+    cells: &'a mut [Cell],
     /// Start of each source in the tier's point index (empty for a tier without sources).
     offsets: &'a [usize],
     /// Where the tier's point index starts in the index over all sources (real first, then imagined).
@@ -705,12 +714,13 @@ impl Merge<'_> {
     fn run<const IMAGINED: bool, const INDEX: bool>(self) {
         let Self { real, imagined, depth_m, semantic, valid, imagined_out, points, .. } = self;
         let n = depth_m.len();
-        let (real_cells, imagined_cells) = (&real.cells[..n], &imagined.cells[..n]);
+        let (real_cells, imagined_cells) = (&mut real.cells[..n], &mut imagined.cells[..n]);
         let (semantic, valid, imagined_out, points) =
             (&mut semantic[..n], &mut valid[..n], &mut imagined_out[..n], &mut points[..n]);
         for i in 0..n {
-            let rc = real_cells[i];
-            let ic = if IMAGINED { imagined_cells[i] } else { Cell::EMPTY };
+            // Each cell is read once, then reset, so that the next build need not clear the z-buffer.
+            let rc = std::mem::replace(&mut real_cells[i], Cell::EMPTY);
+            let ic = if IMAGINED { std::mem::replace(&mut imagined_cells[i], Cell::EMPTY) } else { Cell::EMPTY };
             let from_real = rc.key != 0;
             let cell = if from_real { rc } else { ic };
             let ok = cell.key != 0;
