@@ -316,8 +316,8 @@ impl PixelLocator {
     }
 }
 
-/// Points per [`PixelLocator::locate_batch`] call: its scratch arrays (18 B per point, 4.6 KB) stay in L1.
-pub(crate) const LOCATE_BATCH: usize = 256;
+/// Points per [`PixelLocator::locate_batch`] call: its scratch arrays (18 B per point, 9 KB) stay in L1.
+pub(crate) const LOCATE_BATCH: usize = 512;
 
 /// Scratch of [`PixelLocator::locate_batch`] (structure of arrays): made once per run of batches, since zeroing
 /// it per batch would cost as much as the work.
