@@ -560,9 +560,12 @@ impl pulp::WithSimd for KeyPass<'_> {
                     }
                 }),
                 Some(SmallValues::Bytes(d, 3)) => key_pass(points, cells, |first, tails| {
-                    let rgb = &d[3 * first..3 * (first + tails.len())];
-                    for (t, c) in tails.iter_mut().zip(rgb.chunks_exact(3)) {
-                        *t = u64::from(c[0]) | (u64::from(c[1]) << 8) | (u64::from(c[2]) << 16);
+                    // Indexed over a slice of exactly 3n bytes, so that the bounds checks go and the loop vectorises.
+                    let n = tails.len();
+                    let rgb = &d[3 * first..3 * (first + n)];
+                    for i in 0..n {
+                        let (r, g, b) = (rgb[3 * i], rgb[3 * i + 1], rgb[3 * i + 2]);
+                        tails[i] = u64::from(r) | (u64::from(g) << 8) | (u64::from(b) << 16);
                     }
                 }),
                 Some(other) => key_pass(points, cells, |first, tails| {
@@ -609,12 +612,13 @@ fn key_pass(points: TierPoints<'_>, cells: &mut [Cell], tails: impl Fn(usize, &m
     let batches = pixels.chunks(LOCATE_BATCH).zip(ranges.chunks(LOCATE_BATCH)).zip(classes.chunks(LOCATE_BATCH));
     for (k, ((px, rg), classes)) in batches.enumerate() {
         // The keys first, in loops of their own that vectorise; then the scattered updates.
-        let tail = &mut tail[..px.len()];
+        let n = px.len().min(rg.len()).min(classes.len()).min(LOCATE_BATCH);
+        let (tail, keys, rg, classes) = (&mut tail[..n], &mut keys[..n], &rg[..n], &classes[..n]);
         tails(k * LOCATE_BATCH, tail);
-        for (key, ((&r, &class), &t)) in keys.iter_mut().zip(rg.iter().zip(classes).zip(tail.iter())) {
-            *key = winner_key(class, r, t);
+        for i in 0..n {
+            keys[i] = winner_key(classes[i], rg[i], tail[i]);
         }
-        for ((&p, &r), &key) in px.iter().zip(rg).zip(&keys) {
+        for ((&p, &r), &key) in px.iter().zip(rg).zip(keys.iter()) {
             let cell = &mut cells[p as usize];
             let front = r < f64::from_bits(cell.zmin_bits) + Z_TOLERANCE_M;
             // Points that cannot write go to the spare slot, so no branch is needed here.
