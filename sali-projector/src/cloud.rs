@@ -217,7 +217,6 @@ impl SmallValues<'_> {
     #[inline(always)]
     pub(crate) fn get(&self, i: usize) -> u32 {
         match *self {
-            Self::Bytes(d, 3) => u32::from(d[3 * i]) | (u32::from(d[3 * i + 1]) << 8) | (u32::from(d[3 * i + 2]) << 16),
             Self::Bytes(d, c) => (0..c).fold(0, |v, k| v | (u32::from(d[c * i + k]) << (8 * k))),
             Self::U16(d) => u32::from(d[i]),
         }

@@ -218,7 +218,6 @@ impl Splatter {
         out.depth_m.resize(n, 0.0);
         out.semantic.resize(n, 0);
         points.resize(n, u32::MAX);
-        winners.resize(n, (u32::MAX, 0));
         let real_points = real.iter().map(Source::len).sum::<usize>();
         arch.dispatch(Merge {
             real: real_z.view(n, 0),
@@ -230,15 +229,13 @@ impl Splatter {
             points: &mut points[..n],
             tail,
         });
-        let starts: Vec<u32> = all
-            .iter()
-            .scan(0, |next, s| {
-                let start = *next;
-                *next += s.len() as u32;
-                Some(start)
-            })
-            .collect();
         if tail == KeyTail::Index {
+            // Where each source starts in the index over all sources: the tiers' own offsets, the imagined ones
+            // after the real tier's points.
+            let real_starts = real_z.offsets.iter().map(|&o| o as u32);
+            let imagined_starts = imagined_z.offsets.iter().map(|&o| (real_points + o) as u32);
+            let starts: Vec<u32> = real_starts.chain(imagined_starts).collect();
+            winners.resize(n, (u32::MAX, 0));
             arch.dispatch(Decode { starts: &starts, points: &points[..n], winners: &mut winners[..n] });
         }
         let layout = all.first().map(|c| c.layout()).unwrap_or_default();
