@@ -373,10 +373,11 @@ impl PanoFromWorld {
 impl PixelLocator {
     /// Batch form of [`Self::locate`] fused with the world → pano transform, for up to [`LOCATE_BATCH`] points
     /// `point_in_world(i)` (with their classes; a clouds' stored points or a frame's pixels unprojected on the
-    /// fly): `pixels[i] = v·W + u` and `ranges[i]` = range of point i, or `pixels[i] = none` where the point
-    /// cannot write (class 0, or range not in (0, `max_range`)).
+    /// fly): `pixels[i] = v·W + u` and `ranges[i]` = range of point i rounded to f32 (the z-buffer's
+    /// precision), or `pixels[i] = none` where the point cannot write (class 0, or range not in (0, `max_range`)).
     ///
-    /// Bit-identical to [`Self::locate`]. The range is the same f64 expression. The pixel comes from an f32
+    /// Bit-identical to [`Self::locate`]: the range is the same f64 expression (then rounded), validity is
+    /// decided on it, and the pixel is `locate`'s. The pixel comes from an f32
     /// `atan2` approximation ([`heading_coordinate`], [`polar_coordinate`]) with a proven error bound: where
     /// the continuous pixel coordinate is farther than that bound from a pixel border, the exact border tests
     /// of `locate` cannot disagree with it, so the truncated approximation *is* `locate`'s pixel. The other
@@ -393,7 +394,7 @@ impl PixelLocator {
         none: u32,
         point_in_world: impl Fn(usize) -> (Point3<f64>, u8),
         pixels: &mut [u32],
-        ranges: &mut [f64],
+        ranges: &mut [f32],
         scratch: &mut LocateScratch,
     ) {
         let n = pixels.len().min(LOCATE_BATCH).min(ranges.len());
@@ -401,16 +402,7 @@ impl PixelLocator {
         let LocateScratch { x32, y32, z32, rho2_32, valid, slow } = scratch;
         let (w, h) = (self.size.width(), self.size.height());
         // Copied into locals: read through `self`, LLVM reloads them (even by a gather) after every store.
-        let FastLocate {
-            column_scale,
-            column_offset,
-            row_scale,
-            column_margin,
-            row_margin,
-            last_column,
-            last_row,
-            width,
-        } = self.fast;
+        let FastLocate { column_scale, column_offset, row_scale, column_margin, row_margin, width } = self.fast;
         // Pass 1, f64: the transform and range exactly as `locate`, and the f32 inputs of pass 2.
         for i in 0..n {
             let (point, point_class) = point_in_world(i);
@@ -418,7 +410,7 @@ impl PixelLocator {
             // The same expression as `locate`'s range, `(x·x + y·y) + z·z`, so the same bits.
             let horizontal2 = x * x + y * y;
             let r = (horizontal2 + z * z).sqrt();
-            ranges[i] = r;
+            ranges[i] = r as f32;
             // `r > 0` also rejects NaN; `locate` returns None there and the splat drops r ≥ max_range.
             valid[i] = (point_class != 0) & (r > 0.0) & (r < max_range);
             // A squared horizontal distance below MIN_HORIZONTAL2 becomes NaN, which no pass-2 test accepts.
@@ -427,7 +419,7 @@ impl PixelLocator {
         }
         // Pass 2, f32 (twice the lanes): the continuous pixel, whether it is certain, and the integer pixel.
         for i in 0..n {
-            let u_star = heading_coordinate(x32[i], y32[i]) * column_scale + column_offset;
+            let u_star = heading_coordinate(x32[i], y32[i]).mul_add(column_scale, column_offset);
             let v_star = polar_coordinate(rho2_32[i].sqrt(), z32[i]) * row_scale;
             let (u_floor, v_floor) = (u_star.floor(), v_star.floor());
             let (du, dv) = (u_star - u_floor, v_star - v_floor);
@@ -437,8 +429,10 @@ impl PixelLocator {
                 & (dv >= row_margin)
                 & (dv <= 1.0 - row_margin)
                 & (rho2_32[i] > 0.0);
-            let (u, v) = (small_index(u_floor, last_column), small_index(v_floor, last_row));
-            pixels[i] = if valid[i] { v * width + u } else { none };
+            // A certain point's floors are in [0, W − 1] and [0, H − 1] (its exact coordinates are in [0, W)
+            // and [0, H)), so no clamp is needed; the others' pixels are recomputed below.
+            let (u, v) = (small_index(u_floor), small_index(v_floor));
+            pixels[i] = if valid[i] { v.wrapping_mul(width).wrapping_add(u) } else { none };
             slow[i] = valid[i] & !certain;
         }
         // The uncertain points: `locate`'s own loops (cos ε = z/r as there), on the point recomputed (the same
@@ -452,7 +446,10 @@ impl PixelLocator {
             for (k, _) in group.iter().enumerate().filter(|(_, s)| **s) {
                 let i = g * GROUP + k;
                 let [x, y, z] = to_pano.apply(&point_in_world(i).0);
-                pixels[i] = (self.row(z / ranges[i]) * w + self.column(x, y)) as u32;
+                // Some: an uncertain point is valid, so its range is positive.
+                if let Some(TargetPixel { u, v, .. }) = self.locate(&Point3::new(x, y, z)) {
+                    pixels[i] = (v * w + u) as u32;
+                }
             }
         }
         debug_assert!(pixels.iter().all(|&p| p == none || (p as usize) < w * h));
@@ -470,8 +467,6 @@ struct FastLocate {
     /// A coordinate whose fractional part is within this of 0 or 1 may be in the neighbouring pixel.
     column_margin: f32,
     row_margin: f32,
-    last_column: f32,
-    last_row: f32,
     width: u32,
 }
 
@@ -490,8 +485,6 @@ impl FastLocate {
             row_scale: (h / std::f64::consts::PI) as f32,
             column_margin: margin(w / (2.0 * std::f64::consts::PI), w),
             row_margin: margin(h / std::f64::consts::PI, h),
-            last_column: (w - 1.0) as f32,
-            last_row: (h - 1.0) as f32,
             width: size.width() as u32,
         }
     }
@@ -511,19 +504,24 @@ const ANGLE_ERROR_RAD: f64 = 1.5e-6;
 const ATAN_COEFFICIENTS: [f32; 7] =
     [0.999_996_1, -0.333_173_7, 0.198_078_16, -0.132_333_43, 0.079_623_684, -0.033_604_23, 0.006_811_797];
 
-/// atan(t) for t ∈ [0, 1].
+/// atan(t) for t ∈ [0, 1], Horner with fused multiply-adds (one rounding per step, fewer instructions).
 #[inline(always)]
 fn atan_unit(t: f32) -> f32 {
     let t2 = t * t;
     let [c0, c1, c2, c3, c4, c5, c6] = ATAN_COEFFICIENTS;
-    t * (c0 + t2 * (c1 + t2 * (c2 + t2 * (c3 + t2 * (c4 + t2 * (c5 + t2 * c6))))))
+    let p = t2.mul_add(c6, c5).mul_add(t2, c4).mul_add(t2, c3).mul_add(t2, c2).mul_add(t2, c1).mul_add(t2, c0);
+    t * p
 }
 
 /// atan2(across, along) ∈ [0, π/2] for across, along ≥ 0 (NaN for (0, 0)); selects, not branches.
 #[inline(always)]
 fn first_quadrant_angle(across: f32, along: f32) -> f32 {
-    // `min`/`max` rather than one select of the pair: LLVM turns the latter into both divisions and a select.
-    let a = atan_unit(across.min(along) / across.max(along));
+    // Plain comparisons rather than `f32::min`/`max`, whose NaN rules cost three instructions each: NaN only
+    // reaches here for points that are not valid or not certain anyway. Two selects rather than one select
+    // of the pair, which LLVM turns into both divisions.
+    let smaller = if across < along { across } else { along };
+    let larger = if across < along { along } else { across };
+    let a = atan_unit(smaller / larger);
     if across > along { std::f32::consts::FRAC_PI_2 - a } else { a }
 }
 
@@ -532,7 +530,8 @@ fn first_quadrant_angle(across: f32, along: f32) -> f32 {
 fn heading_coordinate(x: f32, y: f32) -> f32 {
     let a = first_quadrant_angle(x.abs(), y.abs());
     let a = if y < 0.0 { std::f32::consts::PI - a } else { a };
-    if x < 0.0 { -a } else { a }
+    // a ≥ 0; its sign is x's (x = −0 gives −a: the same direction, or heading −π, which no test accepts).
+    a.copysign(x)
 }
 
 /// Polar angle ε = atan2(ρ, z) ∈ [0, π] from the zenith, ρ ≥ 0 the horizontal distance, approximately.
@@ -542,12 +541,11 @@ fn polar_coordinate(rho: f32, z: f32) -> f32 {
     if z < 0.0 { std::f32::consts::PI - a } else { a }
 }
 
-/// `b as u32` clamped to [0, last], for the floor of a coordinate that may be slightly out of range or NaN
-/// where the point is not certain (its pixel is then recomputed); 2^23 leaves the integer in the low mantissa.
+/// The integer of an integer-valued `b` in [0, 2^23) (2^23 leaves it in the low mantissa bits). Anything
+/// else gives a meaningless value, for points that are not certain and get their pixel from the scalar loops.
 #[inline(always)]
-fn small_index(b: f32, last: f32) -> u32 {
-    let clamped = if b > 0.0 { if b < last { b } else { last } } else { 0.0 };
-    (clamped + 8_388_608.0).to_bits() & 0x7F_FFFF
+fn small_index(b: f32) -> u32 {
+    (b + 8_388_608.0).to_bits() & 0x7F_FFFF
 }
 
 #[cfg(test)]

@@ -14,6 +14,10 @@ use crate::geometry::{
     DEPTH_SCALE_M, LOCATE_BATCH, LocateScratch, PanoFromWorld, PanoPose, PanoSize, PixelLocator, Z_TOLERANCE_M,
 };
 
+/// The z-buffer's empty depth and tolerance in f32, the precision it compares ranges in (Pathdreamer's).
+const EMPTY_DEPTH_M: f32 = DEPTH_SCALE_M as f32;
+const TOLERANCE_M: f32 = Z_TOLERANCE_M as f32;
+
 /// Most points one splat tier can hold: the winner key keeps a 25-bit point index (64 frames of 512×1024).
 pub const MAX_POINTS_PER_TIER: usize = 1 << 25;
 
@@ -206,7 +210,7 @@ impl Splatter {
         let tail = all.first().map_or(KeyTail::Index, |first| KeyTail::for_channels(first.channels()));
         let Self { locator, real: real_z, imagined: imagined_z, points, winners, arch } = self;
         real_z.build(real, target, locator, Tier { blocked: None, tail }, threads, *arch);
-        let tier = Tier { blocked: Some(&real_z.cells), tail };
+        let tier = Tier { blocked: Some(&real_z.keys), tail };
         imagined_z.build(imagined, target, locator, tier, threads, *arch);
 
         let size = locator.size();
@@ -324,8 +328,8 @@ impl Guidance {
 /// The maximum key is the largest class, then the nearest point, then the earliest point (or the largest value):
 /// a total order, so the result does not depend on thread scheduling. 0 means empty (void points never write).
 #[inline(always)]
-fn winner_key(class: u8, range_m: f64, tail: u64) -> u64 {
-    let range_bits = u64::from((range_m as f32).to_bits() & 0x7FFF_FFFF);
+fn winner_key(class: u8, range_m: f32, tail: u64) -> u64 {
+    let range_bits = u64::from(range_m.to_bits() & 0x7FFF_FFFF);
     let inverted_range = 0x7FFF_FFFF - range_bits;
     (u64::from(class) << 56) | (inverted_range << 25) | tail
 }
@@ -339,8 +343,8 @@ fn inverted_index(point: usize) -> u64 {
 /// How a tier is built.
 #[derive(Debug, Clone, Copy)]
 struct Tier<'a> {
-    /// The real tier's cells, for the imagined tier: its points only land where no real point won.
-    blocked: Option<&'a [Cell]>,
+    /// The real tier's keys, for the imagined tier: its points only land where no real point won.
+    blocked: Option<&'a [u64]>,
     tail: KeyTail,
 }
 
@@ -382,18 +386,24 @@ fn key_point(key: u64) -> usize {
     MAX_POINTS_PER_TIER - 1 - (key & (MAX_POINTS_PER_TIER as u64 - 1)) as usize
 }
 
-/// One tier's z-buffer: min range (f64 bits) and winner key per target pixel, plus one spare slot at index
-/// `pixels` that points which cannot write are sent to, so the z passes need no branch.
+/// One tier's z-buffer: min range and winner key per target pixel, plus one spare slot at index `pixels` that
+/// points which cannot write are sent to, so the z passes need no branch.
+///
+/// Ranges are compared in f32, as in Pathdreamer (whose z-buffer is a float32 tensor): each point's range is its
+/// f64 range rounded to f32, so zmin is the f64 minimum rounded (rounding is monotone) and the winner key holds
+/// the same bits as before; only the 0.1 m band test `range < zmin + 0.1` is evaluated in f32. Two arrays, not
+/// one of pairs: the zmin pass then touches a quarter of the memory, and both fit the caches better.
 #[derive(Debug, Default)]
 struct ZBuffer {
     /// Per target pixel, then the spare slot.
-    cells: Vec<Cell>,
+    zmin: Vec<f32>,
+    keys: Vec<u64>,
     /// Per point of the tier: target pixel (or the spare slot) and range.
     pixels: Vec<u32>,
-    ranges: Vec<f64>,
+    ranges: Vec<f32>,
     /// Start of each cloud in the tier's point index.
     offsets: Vec<usize>,
-    /// True when `cells` may hold points (an inactive tier resets them once).
+    /// True when `zmin` and `keys` may hold points (an inactive tier resets them once).
     dirty: bool,
 }
 
@@ -403,7 +413,15 @@ impl ZBuffer {
     /// slot is reset by the next build).
     fn view(&mut self, n: usize, base: u32) -> TierView<'_> {
         self.dirty = false;
-        TierView { cells: &mut self.cells[..n], offsets: &self.offsets, base }
+        TierView { zmin: &mut self.zmin[..n], keys: &mut self.keys[..n], offsets: &self.offsets, base }
+    }
+
+    /// Every pixel and the spare slot empty.
+    fn reset(&mut self, n: usize) {
+        self.zmin.clear();
+        self.zmin.resize(n + 1, EMPTY_DEPTH_M);
+        self.keys.clear();
+        self.keys.resize(n + 1, 0);
     }
 
     fn build(
@@ -417,13 +435,12 @@ impl ZBuffer {
     ) {
         let Tier { blocked, tail } = tier;
         let n = locator.size().pixels();
-        let clean = !self.dirty && self.cells.len() == n + 1;
+        let clean = !self.dirty && self.zmin.len() == n + 1 && self.keys.len() == n + 1;
         self.offsets.clear();
         if clouds.is_empty() {
             // An empty tier reads as all-empty keys: reset if needed, then keep (the merge reads it without a branch).
             if !clean {
-                self.cells.clear();
-                self.cells.resize(n + 1, Cell::EMPTY);
+                self.reset(n);
                 self.dirty = false;
             }
             return;
@@ -438,23 +455,22 @@ impl ZBuffer {
         let to_pano = PanoFromWorld::new(target);
         // A point at or beyond 10.1 m fails `range < zmin + 0.1` for every zmin ≤ 10 m, and cannot lower zmin.
         let max_range = DEPTH_SCALE_M + Z_TOLERANCE_M;
-        let Self { cells, pixels, ranges, offsets, .. } = self;
+        if clean {
+            // The last merge reset every pixel; only the spare slot still holds points.
+            (self.zmin[n], self.keys[n]) = (EMPTY_DEPTH_M, 0);
+        } else {
+            self.reset(n);
+        }
+        let Self { zmin, keys, pixels, ranges, offsets, .. } = self;
         // Every element is overwritten below, so only a size change costs a fill.
         pixels.resize(total, spare);
         ranges.resize(total, 0.0);
-        if clean {
-            // The last merge reset every pixel's cell; only the spare slot still holds points.
-            cells[n] = Cell::EMPTY;
-        } else {
-            cells.clear();
-            cells.resize(n + 1, Cell::EMPTY);
-        }
-        let cells = &mut cells[..n + 1];
+        let (zmin, keys) = (&mut zmin[..n + 1], &mut keys[..n + 1]);
         let locate = Locate { locator, to_pano, max_range, spare, blocked: blocked.map(|b| &b[..n + 1]) };
         // Code inlined into a dispatch is compiled for the best instruction set the CPU has (AVX-512, AVX2 or
         // baseline); the loops are plain Rust without fast-math, so every variant computes the same bits.
         match threads {
-            Threads::Single => arch.dispatch(LocateTier { locate: &locate, clouds, offsets, pixels, ranges, cells }),
+            Threads::Single => arch.dispatch(LocateTier { locate: &locate, clouds, offsets, pixels, ranges, zmin }),
             Threads::Rayon => {
                 const CHUNK: usize = 16 * LOCATE_BATCH;
                 for (&cloud, &offset) in clouds.iter().zip(offsets.iter()) {
@@ -466,11 +482,11 @@ impl ZBuffer {
                 }
                 // The z-buffer passes are a few memory operations per point: on a couple of cores, atomics and
                 // fine-grained tasks cost more than they save, so only the pixel lookup above runs in parallel.
-                arch.dispatch(LowerZmin { cells, pixels, ranges });
+                arch.dispatch(LowerZmin { zmin, pixels, ranges });
             }
         }
         // Winner among the points within the tolerance of the front surface; the same pass for both thread modes.
-        arch.dispatch(KeyPass { clouds, offsets, pixels, ranges, cells, tail });
+        arch.dispatch(KeyPass { clouds, offsets, pixels, ranges, zmin, keys, tail });
     }
 }
 
@@ -483,15 +499,15 @@ struct LocateTier<'a, 'b> {
     clouds: &'b [Source<'b>],
     offsets: &'b [usize],
     pixels: &'b mut [u32],
-    ranges: &'b mut [f64],
-    cells: &'b mut [Cell],
+    ranges: &'b mut [f32],
+    zmin: &'b mut [f32],
 }
 
 impl pulp::WithSimd for LocateTier<'_, '_> {
     type Output = ();
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _: S) {
-        locate_tier(self.locate, self.clouds, self.offsets, self.pixels, self.ranges, self.cells)
+        locate_tier(self.locate, self.clouds, self.offsets, self.pixels, self.ranges, self.zmin)
     }
 }
 
@@ -500,7 +516,7 @@ struct LocateChunk<'a, 'b> {
     cloud: Source<'b>,
     start: usize,
     pixels: &'b mut [u32],
-    ranges: &'b mut [f64],
+    ranges: &'b mut [f32],
 }
 
 impl pulp::WithSimd for LocateChunk<'_, '_> {
@@ -512,16 +528,16 @@ impl pulp::WithSimd for LocateChunk<'_, '_> {
 }
 
 struct LowerZmin<'b> {
-    cells: &'b mut [Cell],
+    zmin: &'b mut [f32],
     pixels: &'b [u32],
-    ranges: &'b [f64],
+    ranges: &'b [f32],
 }
 
 impl pulp::WithSimd for LowerZmin<'_> {
     type Output = ();
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _: S) {
-        lower_zmin(self.cells, self.pixels, self.ranges)
+        lower_zmin(self.zmin, self.pixels, self.ranges)
     }
 }
 
@@ -529,8 +545,9 @@ struct KeyPass<'b> {
     clouds: &'b [Source<'b>],
     offsets: &'b [usize],
     pixels: &'b [u32],
-    ranges: &'b [f64],
-    cells: &'b mut [Cell],
+    ranges: &'b [f32],
+    zmin: &'b [f32],
+    keys: &'b mut [u64],
     tail: KeyTail,
 }
 
@@ -538,7 +555,7 @@ impl pulp::WithSimd for KeyPass<'_> {
     type Output = ();
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _: S) {
-        let Self { clouds, offsets, pixels, ranges, cells, tail } = self;
+        let Self { clouds, offsets, pixels, ranges, zmin, keys, tail } = self;
         for (cloud, &offset) in clouds.iter().zip(offsets) {
             let points = TierPoints {
                 pixels: &pixels[offset..offset + cloud.len()],
@@ -551,12 +568,12 @@ impl pulp::WithSimd for KeyPass<'_> {
             };
             // One monomorphic loop per tail; each fills a batch's tails in a loop of its own over the batch's slice.
             match values {
-                None => key_pass(points, cells, |first, tails| {
+                None => key_pass(points, zmin, keys, |first, tails| {
                     for (i, t) in tails.iter_mut().enumerate() {
                         *t = inverted_index(offset + first + i);
                     }
                 }),
-                Some(SmallValues::Bytes(d, 3)) => key_pass(points, cells, |first, tails| {
+                Some(SmallValues::Bytes(d, 3)) => key_pass(points, zmin, keys, |first, tails| {
                     // Indexed over a slice of exactly 3n bytes, so that the bounds checks go and the loop vectorises.
                     let n = tails.len();
                     let rgb = &d[3 * first..3 * (first + n)];
@@ -565,7 +582,7 @@ impl pulp::WithSimd for KeyPass<'_> {
                         tails[i] = u64::from(r) | (u64::from(g) << 8) | (u64::from(b) << 16);
                     }
                 }),
-                Some(other) => key_pass(points, cells, |first, tails| {
+                Some(other) => key_pass(points, zmin, keys, |first, tails| {
                     for (i, t) in tails.iter_mut().enumerate() {
                         *t = u64::from(other.get(first + i));
                     }
@@ -579,7 +596,7 @@ impl pulp::WithSimd for KeyPass<'_> {
 #[derive(Clone, Copy)]
 struct TierPoints<'a> {
     pixels: &'a [u32],
-    ranges: &'a [f64],
+    ranges: &'a [f32],
     classes: &'a [u8],
 }
 
@@ -590,36 +607,36 @@ fn locate_tier(
     clouds: &[Source<'_>],
     offsets: &[usize],
     pixels: &mut [u32],
-    ranges: &mut [f64],
-    cells: &mut [Cell],
+    ranges: &mut [f32],
+    zmin: &mut [f32],
 ) {
     for (cloud, &offset) in clouds.iter().zip(offsets) {
         let px = &mut pixels[offset..offset + cloud.len()];
         let rg = &mut ranges[offset..offset + cloud.len()];
-        locate.run(*cloud, 0, px, rg, |px, rg| lower_zmin(cells, px, rg));
+        locate.run(*cloud, 0, px, rg, |px, rg| lower_zmin(zmin, px, rg));
     }
 }
 
 /// `keys[p] = max(keys[p], key)` for every point of a source within the tolerance of its pixel's front surface;
 /// `tails(first, out)` sets the key tails of the source's points `first..first + out.len()`.
 #[inline(always)]
-fn key_pass(points: TierPoints<'_>, cells: &mut [Cell], tails: impl Fn(usize, &mut [u64])) {
+fn key_pass(points: TierPoints<'_>, zmin: &[f32], keys: &mut [u64], tails: impl Fn(usize, &mut [u64])) {
     let TierPoints { pixels, ranges, classes } = points;
-    let (mut keys, mut tail) = ([0u64; LOCATE_BATCH], [0u64; LOCATE_BATCH]);
+    let (mut batch_keys, mut tail) = ([0u64; LOCATE_BATCH], [0u64; LOCATE_BATCH]);
     let batches = pixels.chunks(LOCATE_BATCH).zip(ranges.chunks(LOCATE_BATCH)).zip(classes.chunks(LOCATE_BATCH));
     for (k, ((px, rg), classes)) in batches.enumerate() {
         // The keys first, in loops of their own that vectorise; then the scattered updates.
         let n = px.len().min(rg.len()).min(classes.len()).min(LOCATE_BATCH);
-        let (tail, keys, rg, classes) = (&mut tail[..n], &mut keys[..n], &rg[..n], &classes[..n]);
+        let (tail, batch_keys, rg, classes) = (&mut tail[..n], &mut batch_keys[..n], &rg[..n], &classes[..n]);
         tails(k * LOCATE_BATCH, tail);
         for i in 0..n {
-            keys[i] = winner_key(classes[i], rg[i], tail[i]);
+            batch_keys[i] = winner_key(classes[i], rg[i], tail[i]);
         }
-        for ((&p, &r), &key) in px.iter().zip(rg).zip(keys.iter()) {
-            let cell = &mut cells[p as usize];
-            let front = r < f64::from_bits(cell.zmin_bits) + Z_TOLERANCE_M;
+        for ((&p, &r), &key) in px.iter().zip(rg).zip(batch_keys.iter()) {
+            let front = r < zmin[p as usize] + TOLERANCE_M;
             // Points that cannot write go to the spare slot, so no branch is needed here.
-            cell.key = cell.key.max(if front { key } else { 0 });
+            let best = &mut keys[p as usize];
+            *best = (*best).max(if front { key } else { 0 });
         }
     }
 }
@@ -627,7 +644,8 @@ fn key_pass(points: TierPoints<'_>, cells: &mut [Cell], tails: impl Fn(usize, &m
 /// A built tier, as the merge reads it.
 struct TierView<'a> {
     /// Read, then reset to empty.
-    cells: &'a mut [Cell],
+    zmin: &'a mut [f32],
+    keys: &'a mut [u64],
     /// Start of each source in the tier's point index (empty for a tier without sources).
     offsets: &'a [usize],
     /// Where the tier's point index starts in the index over all sources (real first, then imagined).
@@ -715,50 +733,41 @@ impl Merge<'_> {
     fn run<const IMAGINED: bool, const INDEX: bool>(self) {
         let Self { real, imagined, depth_m, semantic, valid, imagined_out, points, .. } = self;
         let n = depth_m.len();
-        let (real_cells, imagined_cells) = (&mut real.cells[..n], &mut imagined.cells[..n]);
+        let (real_zmin, real_keys) = (&mut real.zmin[..n], &mut real.keys[..n]);
+        let (imagined_zmin, imagined_keys) = (&mut imagined.zmin[..n], &mut imagined.keys[..n]);
         let (semantic, valid, imagined_out, points) =
             (&mut semantic[..n], &mut valid[..n], &mut imagined_out[..n], &mut points[..n]);
         for i in 0..n {
-            // Each cell is read once, then reset, so that the next build need not clear the z-buffer.
-            let rc = std::mem::replace(&mut real_cells[i], Cell::EMPTY);
-            let ic = if IMAGINED { std::mem::replace(&mut imagined_cells[i], Cell::EMPTY) } else { Cell::EMPTY };
-            let from_real = rc.key != 0;
-            let cell = if from_real { rc } else { ic };
-            let ok = cell.key != 0;
-            depth_m[i] = if ok { f64::from_bits(cell.zmin_bits) as f32 } else { 0.0 };
-            semantic[i] = key_class(cell.key);
+            // Each pixel is read once, then reset, so that the next build need not clear the z-buffer.
+            let (rz, rk) = (std::mem::replace(&mut real_zmin[i], EMPTY_DEPTH_M), std::mem::take(&mut real_keys[i]));
+            let (iz, ik) = if IMAGINED {
+                (std::mem::replace(&mut imagined_zmin[i], EMPTY_DEPTH_M), std::mem::take(&mut imagined_keys[i]))
+            } else {
+                (EMPTY_DEPTH_M, 0)
+            };
+            let from_real = rk != 0;
+            let (zmin, key) = if from_real { (rz, rk) } else { (iz, ik) };
+            let ok = key != 0;
+            depth_m[i] = if ok { zmin } else { 0.0 };
+            semantic[i] = key_class(key);
             valid[i] = ok;
             imagined_out[i] = ok & !from_real;
             points[i] = if INDEX {
                 let base = if from_real { real.base } else { imagined.base };
-                if ok { base + key_point(cell.key) as u32 } else { u32::MAX }
+                if ok { base + key_point(key) as u32 } else { u32::MAX }
             } else {
-                key_value(cell.key)
+                key_value(key)
             };
         }
     }
 }
 
-/// One z-buffer cell: the tier's min range (f64 bits) and winner key, side by side so that the key pass, which
-/// reads one and updates the other, touches one cache line per point.
-#[derive(Debug, Clone, Copy)]
-struct Cell {
-    zmin_bits: u64,
-    key: u64,
-}
-
-impl Cell {
-    /// No point yet: zmin at 10 m (Pathdreamer's empty depth), key 0.
-    const EMPTY: Self = Self { zmin_bits: DEPTH_SCALE_M.to_bits(), key: 0 };
-}
-
-/// `zmin[p] = min(zmin[p], range)` per point (ranges are ≥ 0 or NaN, so their bit patterns order like the values
-/// wherever it matters: NaN only reaches the spare slot).
+/// `zmin[p] = min(zmin[p], range)` per point (NaN ranges only reach the spare slot).
 #[inline(always)]
-fn lower_zmin(cells: &mut [Cell], pixels: &[u32], ranges: &[f64]) {
+fn lower_zmin(zmin: &mut [f32], pixels: &[u32], ranges: &[f32]) {
     for (&p, &r) in pixels.iter().zip(ranges) {
-        let z = &mut cells[p as usize].zmin_bits;
-        *z = (*z).min(r.to_bits());
+        let z = &mut zmin[p as usize];
+        *z = if r < *z { r } else { *z };
     }
 }
 
@@ -770,7 +779,7 @@ struct Locate<'a> {
     /// Pixel index of the z-buffer's spare slot.
     spare: u32,
     /// The real tier's keys, for an imagined tier.
-    blocked: Option<&'a [Cell]>,
+    blocked: Option<&'a [u64]>,
 }
 
 impl Locate<'_> {
@@ -781,8 +790,8 @@ impl Locate<'_> {
         source: Source<'_>,
         start: usize,
         pixels: &mut [u32],
-        ranges: &mut [f64],
-        mut after_batch: impl FnMut(&[u32], &[f64]),
+        ranges: &mut [f32],
+        mut after_batch: impl FnMut(&[u32], &[f32]),
     ) {
         let end = start + pixels.len();
         let mut scratch = LocateScratch::default();
@@ -826,15 +835,15 @@ impl Locate<'_> {
         &self,
         point_in_world: impl Fn(usize) -> (Point3<f64>, u8),
         pixels: &mut [u32],
-        ranges: &mut [f64],
+        ranges: &mut [f32],
         scratch: &mut LocateScratch,
-        after_batch: &mut impl FnMut(&[u32], &[f64]),
+        after_batch: &mut impl FnMut(&[u32], &[f32]),
     ) {
         self.locator.locate_batch(&self.to_pano, self.max_range, self.spare, point_in_world, pixels, ranges, scratch);
         if let Some(blocked) = self.blocked {
             // Imagined points only land where no real point won (the spare slot stays spare).
             for p in pixels.iter_mut() {
-                *p = if blocked[*p as usize].key != 0 { self.spare } else { *p };
+                *p = if blocked[*p as usize] != 0 { self.spare } else { *p };
             }
         }
         after_batch(pixels, ranges);

@@ -100,6 +100,20 @@ fn e4_front_surface_tolerance_and_max_class() -> TestResult {
     Ok(())
 }
 
+/// The band test runs in f32, as in Pathdreamer's float32 z-buffer: with zmin = 2 m the threshold is
+/// 2f32 + 0.1f32 = 2.0999999046 m. A point at 2.09999996 m rounds to exactly that, so it is outside the band
+/// (an f64 test would let it in); one at 2.0999997 m rounds to 2.0999996662 m and is inside.
+#[test]
+fn e4_band_edge_is_decided_in_f32() -> TestResult {
+    let dir = Vector3::new(1.0, 0.0, -0.01).normalize();
+    for (r2, expect) in [(2.099_999_96, 3), (2.099_999_7, 9)] {
+        let (p1, p2) = (dir * 2.0, dir * r2);
+        let g = splat_points(&[[p1.x, p1.y, p1.z], [p2.x, p2.y, p2.z]], &[3, 9])?;
+        assert_eq!(g.semantic()[128 * 512 + 384], expect, "second point at {r2} m");
+    }
+    Ok(())
+}
+
 #[test]
 fn e4_rgb_follows_the_winning_point() -> TestResult {
     // Same class within 0.1 m: the nearer point wins and brings its colour (not a per-channel max).

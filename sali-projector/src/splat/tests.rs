@@ -2,7 +2,8 @@
 //! at both benchmark sizes, single-threaded, with rayon and on pulp's scalar fallback.
 //!
 //! The reference below is the crate's earlier one-point-at-a-time implementation: unprojection with per-row and
-//! per-column tables, [`PixelLocator::locate`] per point, an f64 z-buffer, the winner key, and the same merge.
+//! per-column tables, [`PixelLocator::locate`] per point, a z-buffer of ranges rounded to f32 (Pathdreamer's
+//! precision), the winner key, and the same merge.
 
 use nalgebra::Point3;
 
@@ -96,7 +97,7 @@ fn reference_tier(
     target: &PanoPose,
     locator: &PixelLocator,
     blocked: Option<&[u64]>,
-) -> (Vec<f64>, Vec<u64>, Vec<usize>, Vec<usize>) {
+) -> (Vec<f32>, Vec<u64>, Vec<usize>, Vec<usize>) {
     let (n, w) = (locator.size().pixels(), locator.size().width());
     let (cos_psi, sin_psi) = target.heading_cos_sin();
     let t = target.position;
@@ -112,21 +113,21 @@ fn reference_tier(
             let hit = match locator.locate(&q) {
                 Some(px) if class != 0 && px.range_m < DEPTH_SCALE_M + Z_TOLERANCE_M => {
                     let pixel = px.v * w + px.u;
-                    (blocked.is_none_or(|b| b[pixel] == 0)).then_some((pixel, class, px.range_m))
+                    (blocked.is_none_or(|b| b[pixel] == 0)).then_some((pixel, class, px.range_m as f32))
                 }
                 _ => None,
             };
             hits.push(hit);
         }
     }
-    let mut zmin = vec![DEPTH_SCALE_M; n];
+    let mut zmin = vec![DEPTH_SCALE_M as f32; n];
     for &(pixel, _, r) in hits.iter().flatten() {
         zmin[pixel] = zmin[pixel].min(r);
     }
     let (mut keys, mut winners) = (vec![0u64; n], vec![0usize; n]);
     for (point, hit) in hits.iter().enumerate() {
         if let Some((pixel, class, r)) = *hit
-            && r < zmin[pixel] + Z_TOLERANCE_M
+            && r < zmin[pixel] + Z_TOLERANCE_M as f32
         {
             let key = winner_key(class, r, tails[point]);
             // Equal keys (same class, range and value) give the same guidance: keep the first.
@@ -160,7 +161,7 @@ fn reference_splat(
         } else {
             continue;
         };
-        out.depth_m[i] = zmin as f32;
+        out.depth_m[i] = zmin;
         out.semantic[i] = key_class(key);
         out.valid[i] = true;
         out.imagined[i] = from_imagined;
