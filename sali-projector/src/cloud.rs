@@ -184,14 +184,19 @@ impl ChannelData {
     }
 
     /// Sets `self` to one element of `components` values per value (the inverse of [`Self::small_values`]);
-    /// keeps the allocation.
+    /// keeps the allocation. Inlined, so that it vectorises inside the caller's `pulp` dispatch.
+    #[inline(always)]
     pub(crate) fn set_from_small_values(&mut self, values: &[u32], components: usize) {
         match self {
             Self::U8(d) if components == 3 => {
-                d.resize(values.len() * 3, 0);
-                // A fixed-width loop for RGB: the general one below runs an inner loop per element.
-                for (e, &v) in d.chunks_exact_mut(3).zip(values) {
-                    e.copy_from_slice(&[v as u8, (v >> 8) as u8, (v >> 16) as u8]);
+                let n = values.len();
+                d.resize(3 * n, 0);
+                // A fixed-width loop for RGB over a slice of exactly 3n bytes, so that the bounds checks go and
+                // the loop vectorises (the general one below runs an inner loop per element).
+                let rgb = &mut d[..3 * n];
+                for i in 0..n {
+                    let v = values[i];
+                    (rgb[3 * i], rgb[3 * i + 1], rgb[3 * i + 2]) = (v as u8, (v >> 8) as u8, (v >> 16) as u8);
                 }
             }
             Self::U8(d) => {

@@ -257,7 +257,7 @@ impl Splatter {
         }
         for (c, channel) in out.channels.iter_mut().enumerate() {
             if let KeyTail::Value { components } = tail {
-                channel.data.set_from_small_values(&points[..n], components);
+                arch.dispatch(SetFromValues { data: &mut channel.data, values: &points[..n], components });
             } else {
                 let sources: Vec<&ChannelData> = all.iter().map(|source| &source.channels()[c].data).collect();
                 channel.data.fill_winners(&sources, winners, channel.components);
@@ -632,11 +632,14 @@ fn key_pass(points: TierPoints<'_>, zmin: &[f32], keys: &mut [u64], tails: impl 
         for i in 0..n {
             batch_keys[i] = winner_key(classes[i], rg[i], tail[i]);
         }
+        // Equal lengths, so that one bounds check covers both arrays.
+        let keys = &mut keys[..zmin.len()];
         for ((&p, &r), &key) in px.iter().zip(rg).zip(batch_keys.iter()) {
-            let front = r < zmin[p as usize] + TOLERANCE_M;
-            // Points that cannot write go to the spare slot, so no branch is needed here.
-            let best = &mut keys[p as usize];
-            *best = (*best).max(if front { key } else { 0 });
+            let p = p as usize;
+            let front = r < zmin[p] + TOLERANCE_M;
+            // Points that cannot write go to the spare slot, so no branch is needed here; whether a point is in
+            // front is data-dependent, so a select, not a branch.
+            keys[p] = keys[p].max(std::hint::select_unpredictable(front, key, 0));
         }
     }
 }
@@ -697,6 +700,21 @@ impl pulp::WithSimd for Decode<'_> {
                 *winner = if w == u32::MAX { (u32::MAX, 0) } else { (slot as u32, w - starts[slot]) };
             }
         }
+    }
+}
+
+/// [`ChannelData::set_from_small_values`] in a dispatch (it is a per-pixel loop that vectorises).
+struct SetFromValues<'a> {
+    data: &'a mut ChannelData,
+    values: &'a [u32],
+    components: usize,
+}
+
+impl pulp::WithSimd for SetFromValues<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        self.data.set_from_small_values(self.values, self.components)
     }
 }
 
