@@ -413,8 +413,6 @@ impl PixelLocator {
             ranges[i] = r as f32;
             // `r > 0` also rejects NaN; `locate` returns None there and the splat drops r ≥ max_range.
             valid[i] = (point_class != 0) & (r > 0.0) & (r < max_range);
-            // A squared horizontal distance below MIN_HORIZONTAL2 becomes NaN, which no pass-2 test accepts.
-            let horizontal2 = if horizontal2 > MIN_HORIZONTAL2 { horizontal2 } else { f64::NAN };
             (x32[i], y32[i], z32[i], rho2_32[i]) = (x as f32, y as f32, z as f32, horizontal2 as f32);
         }
         // Pass 2, f32 (twice the lanes): the continuous pixel, whether it is certain, and the integer pixel.
@@ -428,7 +426,7 @@ impl PixelLocator {
                 & (du <= 1.0 - column_margin)
                 & (dv >= row_margin)
                 & (dv <= 1.0 - row_margin)
-                & (rho2_32[i] > 0.0);
+                & (rho2_32[i] > MIN_HORIZONTAL2);
             // A certain point's floors are in [0, W − 1] and [0, H − 1] (its exact coordinates are in [0, W)
             // and [0, H)), so no clamp is needed; the others' pixels are recomputed below.
             let (u, v) = (small_index(u_floor), small_index(v_floor));
@@ -490,9 +488,11 @@ impl FastLocate {
     }
 }
 
-/// Below this squared horizontal distance (m²) the f32 path hands over to the scalar loops: `x as f32` keeps
-/// its relative precision only for normal f32 values (and straight up or down, (0, 0), has no heading).
-const MIN_HORIZONTAL2: f64 = 1e-60;
+/// At or below this squared horizontal distance (m², in f32) the f32 path hands over to the scalar loops: f32
+/// keeps its relative precision only for normal values, and above it ρ² is normal, and so is the larger of |x|
+/// and |y| (≥ ρ/√2 ≥ 7e-16 m); the smaller, or z, may be subnormal, but then its absolute error (≤ 2^-150)
+/// moves the angle by nothing measurable. Straight up or down, (0, 0), has no heading.
+const MIN_HORIZONTAL2: f32 = 1e-30;
 
 /// Bound on |[`heading_coordinate`] − atan2(x, y)| and |[`polar_coordinate`] − atan2(ρ, z)| (rad) for f64 inputs
 /// rounded to f32: 2^-24 (6e-8) from rounding the inputs, 2^-24 from the ratio's division, 2.6e-7 of the

@@ -343,3 +343,35 @@ fn fast_paths_equal_the_scalar_reference_bit_for_bit() {
         }
     }
 }
+
+/// Points a tiny distance from a target at the origin (only there can world coordinates hold them), beside the
+/// row borders: their squared horizontal distance is subnormal or zero in f32, where the f32 path would lose
+/// its precision, so the scalar loops must place them.
+#[test]
+fn tiny_ranges_take_the_scalar_path() {
+    let size = PanoSize::new(64).expect("size");
+    let locator = PixelLocator::new(size);
+    let target = PanoPose::new(Point3::origin(), 0.3).expect("pose");
+    let world_from_pano = target.world_from_pano();
+    let mut points = Vec::new();
+    for scale in [1e-12, 1e-17, 1e-19, 1e-20, 1e-21, 1e-22, 1e-25, 1e-30, 1e-40, 1e-100] {
+        for k in 1..size.height() {
+            for d in [-3e-3, -1e-4, 1e-4, 3e-3] {
+                let eps = std::f64::consts::PI * (k as f64 + d) / size.height() as f64;
+                let heading = 0.1 + 0.37 * k as f64;
+                let q = Point3::new(eps.sin() * heading.sin(), eps.sin() * heading.cos(), eps.cos()) * scale;
+                points.push(world_from_pano * q);
+            }
+        }
+    }
+    // One point per class, so that a point landing in the wrong pixel shows in the semantics.
+    let classes = (0..points.len()).map(|i| 1 + (i % 250) as u8).collect();
+    let cloud = PointCloud::from_points(points, classes).expect("finite");
+    let expected = reference_splat(&[&cloud], &[], &target, &locator);
+    let mut splatter = Splatter::with_locator(locator.clone());
+    for threads in [Threads::Single, Threads::Rayon] {
+        let got = splatter.splat(&[&cloud], &[], &target, threads).expect("splat");
+        let differ = (0..size.pixels()).filter(|&i| got.semantic()[i] != expected.semantic()[i]).count();
+        assert!(got == expected, "{threads:?}: {differ} pixels differ");
+    }
+}
