@@ -6,7 +6,7 @@ a Python user would write: unproject every valid pixel, concatenate the history,
 arccos, z-buffer with np.minimum.at, then the max class (and, as Pathdreamer, the per-channel max RGB) among
 points within 0.1 m of the front with np.maximum.at. Single-threaded (numpy ufuncs are).
 
-Run: python3 benches/numpy_peer.py [--repeats N]   (prints ms per iteration and ns per source pixel)
+Run: python3 benches/numpy_peer.py [HEIGHT ...] [--repeats N]   (prints ms per iteration and ns per source pixel)
 """
 
 import argparse
@@ -112,10 +112,11 @@ def reproject(frames, h):
 
 def main():
   ap = argparse.ArgumentParser()
+  ap.add_argument("heights", type=int, nargs="*", default=[256, 512])
   ap.add_argument("--repeats", type=int, default=7)
   args = ap.parse_args()
   print(f"numpy {np.__version__}")
-  for h in (256, 512):
+  for h in args.heights:
     frames = [render(h, p) for p in SOURCES]
     depth, sem, _ = reproject(frames, h)
     times, cpu = [], []
