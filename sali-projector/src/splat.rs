@@ -390,9 +390,9 @@ fn key_point(key: u64) -> usize {
 /// points which cannot write are sent to, so the z passes need no branch.
 ///
 /// Ranges are compared in f32, as in Pathdreamer (whose z-buffer is a float32 tensor): each point's range is its
-/// f64 range rounded to f32, so zmin is the f64 minimum rounded (rounding is monotone) and the winner key holds
-/// the same bits as before; only the 0.1 m band test `range < zmin + 0.1` is evaluated in f32. Two arrays, not
-/// one of pairs: the zmin pass then touches a quarter of the memory, and both fit the caches better.
+/// f64 range rounded to f32, so zmin is the f64 minimum rounded (rounding is monotone) and the key's range field
+/// is the f32 range; what f32 changes is the 0.1 m band test `range < zmin + 0.1`, evaluated in f32. Two arrays,
+/// not one of pairs: the zmin pass then touches a quarter of the memory, and both fit the caches better.
 #[derive(Debug, Default)]
 struct ZBuffer {
     /// Per target pixel, then the spare slot.
@@ -468,7 +468,8 @@ impl ZBuffer {
         let (zmin, keys) = (&mut zmin[..n + 1], &mut keys[..n + 1]);
         let locate = Locate { locator, to_pano, max_range, spare, blocked: blocked.map(|b| &b[..n + 1]) };
         // Code inlined into a dispatch is compiled for the best instruction set the CPU has (AVX-512, AVX2 or
-        // baseline); the loops are plain Rust without fast-math, so every variant computes the same bits.
+        // baseline); the loops are plain Rust without fast-math (fused multiply-adds are explicit `mul_add`), so
+        // every variant computes the same bits.
         match threads {
             Threads::Single => arch.dispatch(LocateTier { locate: &locate, clouds, offsets, pixels, ranges, zmin }),
             Threads::Rayon => {
