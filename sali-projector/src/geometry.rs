@@ -444,10 +444,11 @@ impl PixelLocator {
             for (k, _) in group.iter().enumerate().filter(|(_, s)| **s) {
                 let i = g * GROUP + k;
                 let [x, y, z] = to_pano.apply(&point_in_world(i).0);
-                // Some: an uncertain point is valid, so its range is positive.
-                if let Some(TargetPixel { u, v, .. }) = self.locate(&Point3::new(x, y, z)) {
-                    pixels[i] = (v * w + u) as u32;
-                }
+                // An uncertain point is valid, so its range is positive and `locate` finds it a pixel.
+                pixels[i] = match self.locate(&Point3::new(x, y, z)) {
+                    Some(TargetPixel { u, v, .. }) => (v * w + u) as u32,
+                    None => none,
+                };
             }
         }
         debug_assert!(pixels.iter().all(|&p| p == none || (p as usize) < w * h));
