@@ -48,8 +48,9 @@ pub use synthetic::{Block, BoxRoom, RayHit};
 
 /// How much of the machine a call may use; both give bit-identical results.
 ///
-/// The default is `Single`: after the SIMD passes the pipeline is bound by memory traffic, and on a
-/// 2-core machine rayon measured slower (256x512: 7.8 vs 5.9 ms; 512x1024: 44 vs 27 ms).
+/// The default is `Single`: with rayon only the pixel lookup runs in parallel (the z-buffer passes stay
+/// sequential), which on a 2-core machine gained 4–13 % (criterion means, 256x512: 2.10 vs 2.42 ms; 512x1024:
+/// 8.29 vs 8.62 ms), less than running two splats side by side would.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Threads {
     /// On the calling thread.
