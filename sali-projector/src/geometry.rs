@@ -323,8 +323,8 @@ pub(crate) const LOCATE_BATCH: usize = 512;
 /// it per batch would cost as much as the work.
 #[derive(Debug, Clone)]
 pub(crate) struct LocateScratch {
-    /// The point in the target pano frame in f32, and its squared horizontal distance (NaN where too small
-    /// for f32).
+    /// The point in the target pano frame in f32, and its squared horizontal distance (pass 2 hands it to the
+    /// scalar loops where it is at or below [`MIN_HORIZONTAL2`]).
     x32: [f32; LOCATE_BATCH],
     y32: [f32; LOCATE_BATCH],
     z32: [f32; LOCATE_BATCH],

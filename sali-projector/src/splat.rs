@@ -625,6 +625,8 @@ fn key_pass(points: TierPoints<'_>, zmin: &[f32], keys: &mut [u64], tails: impl 
     let TierPoints { pixels, ranges, classes } = points;
     let (mut batch_keys, mut tail) = ([0u64; LOCATE_BATCH], [0u64; LOCATE_BATCH]);
     let batches = pixels.chunks(LOCATE_BATCH).zip(ranges.chunks(LOCATE_BATCH)).zip(classes.chunks(LOCATE_BATCH));
+    // Equal lengths, so that one bounds check covers both arrays.
+    let keys = &mut keys[..zmin.len()];
     for (k, ((px, rg), classes)) in batches.enumerate() {
         // The keys first, in loops of their own that vectorise; then the scattered updates.
         let n = px.len().min(rg.len()).min(classes.len()).min(LOCATE_BATCH);
@@ -633,8 +635,6 @@ fn key_pass(points: TierPoints<'_>, zmin: &[f32], keys: &mut [u64], tails: impl 
         for i in 0..n {
             batch_keys[i] = winner_key(classes[i], rg[i], tail[i]);
         }
-        // Equal lengths, so that one bounds check covers both arrays.
-        let keys = &mut keys[..zmin.len()];
         for ((&p, &r), &key) in px.iter().zip(rg).zip(batch_keys.iter()) {
             let p = p as usize;
             let front = r < zmin[p] + TOLERANCE_M;

@@ -120,14 +120,14 @@ fn reference_tier(
             hits.push(hit);
         }
     }
-    let mut zmin = vec![DEPTH_SCALE_M as f32; n];
+    let mut zmin = vec![EMPTY_DEPTH_M; n];
     for &(pixel, _, r) in hits.iter().flatten() {
         zmin[pixel] = zmin[pixel].min(r);
     }
     let (mut keys, mut winners) = (vec![0u64; n], vec![0usize; n]);
     for (point, hit) in hits.iter().enumerate() {
         if let Some((pixel, class, r)) = *hit
-            && r < zmin[pixel] + Z_TOLERANCE_M as f32
+            && r < zmin[pixel] + TOLERANCE_M
         {
             let key = winner_key(class, r, tails[point]);
             // Equal keys (same class, range and value) give the same guidance: keep the first.
