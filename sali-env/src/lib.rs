@@ -21,12 +21,16 @@
 //! # Ok::<(), sali_env::EnvError>(())
 //! ```
 
+pub mod adjacency;
 pub mod bboxes;
 pub mod episodes;
 pub mod error;
+mod floorplan;
+mod furnish;
 pub mod house;
 pub mod navgraph;
 pub mod observe;
+pub mod plan_stats;
 pub mod priors;
 pub mod render;
 pub mod semantics;

@@ -370,15 +370,59 @@ pub fn priors(room: RoomType) -> &'static [Prior] {
     }
 }
 
+/// Objects that stand together in a room of one type (a kitchen's counter run, a bed with its nightstands and lamp,
+/// a toilet beside a sink under a mirror): when a room draws its ensemble, every member is placed, next to the
+/// members placed before it where the room allows; when it does not, each member but the first (the room's defining
+/// piece: the bed, the counter) appears only with [`ENSEMBLE_ABSENT_FACTOR`] × its prior probability. So a glimpse
+/// of one member predicts the others.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Ensemble {
+    /// The room type.
+    pub room: RoomType,
+    /// Members in placement order (each a key of [`OBJECT_KINDS`] with a prior in this room type).
+    pub objects: &'static [&'static str],
+    /// Probability that a room of this type has the ensemble.
+    pub probability: f64,
+}
+
+/// A member's prior probability is scaled by this in a room without its ensemble.
+pub const ENSEMBLE_ABSENT_FACTOR: f64 = 0.25;
+
+/// Every ensemble (at most one per room type).
+pub const ENSEMBLES: &[Ensemble] = &[
+    Ensemble { room: RoomType::Kitchen, objects: &["counter", "sink", "oven", "refrigerator"], probability: 0.85 },
+    Ensemble { room: RoomType::Bedroom, objects: &["bed", "nightstand", "lamp"], probability: 0.7 },
+    Ensemble { room: RoomType::Bathroom, objects: &["toilet", "sink", "mirror"], probability: 0.8 },
+    Ensemble { room: RoomType::LivingRoom, objects: &["sofa", "coffee table", "tv"], probability: 0.7 },
+    Ensemble { room: RoomType::FamilyRoom, objects: &["sofa", "coffee table", "tv"], probability: 0.6 },
+    Ensemble { room: RoomType::Office, objects: &["desk", "chair", "lamp"], probability: 0.7 },
+    Ensemble { room: RoomType::LaundryRoom, objects: &["washing machine", "dryer"], probability: 0.8 },
+];
+
+/// The ensemble of a room type, if it has one.
+pub fn ensemble(room: RoomType) -> Option<&'static Ensemble> {
+    ENSEMBLES.iter().find(|e| e.room == room)
+}
+
+/// Probability that a room of type `room` holds `prior`'s object at all, ensembles included.
+pub fn presence_probability(room: RoomType, prior: &Prior) -> f64 {
+    match ensemble(room) {
+        Some(e) if e.objects.get(1..).unwrap_or_default().contains(&prior.object) => {
+            e.probability + (1.0 - e.probability) * ENSEMBLE_ABSENT_FACTOR * prior.probability
+        }
+        _ => prior.probability,
+    }
+}
+
 /// The paper's object weight dictionary `w` for a room type: per mpcat40 id, the expected number of objects of that
-/// class in such a room (probability × mean count, summed over the priors), scaled so the largest weight is 1.
+/// class in such a room (presence probability, ensembles included, × mean count, summed over the priors), scaled so the largest weight is 1.
 /// Structural classes (wall, floor, ceiling, door, window) get 0: every room has them.
 pub fn object_weights(room: RoomType) -> [f32; NUM_CLASSES] {
     let mut weights = [0.0f64; NUM_CLASSES];
     for prior in priors(room) {
         if let Some(id) = object_kind(prior.object).and_then(|k| class_id(k.category)) {
             let mean_count = f64::from(prior.count[0] + prior.count[1]) / 2.0;
-            weights[usize::from(id)] += prior.probability * mean_count;
+            weights[usize::from(id)] += presence_probability(room, prior) * mean_count;
         }
     }
     let max = weights.iter().copied().fold(0.0, f64::max);
@@ -410,6 +454,20 @@ mod tests {
         for kind in OBJECT_KINDS {
             let counts = sali_eval::subsets::count_terms(kind.name);
             assert_eq!((counts.rooms, counts.objects), (0, 1), "{}", kind.name);
+        }
+    }
+
+    #[test]
+    fn ensembles_name_objects_of_their_room() {
+        for e in ENSEMBLES {
+            assert_eq!(ENSEMBLES.iter().filter(|o| o.room == e.room).count(), 1, "{:?}", e.room);
+            for name in e.objects {
+                let prior = priors(e.room).iter().find(|p| p.object == *name);
+                assert!(prior.is_some(), "{name} has no prior in a {:?}", e.room);
+                let prior = prior.unwrap_or(&priors(e.room)[0]);
+                let p = presence_probability(e.room, prior);
+                assert!(p >= e.probability.min(prior.probability) && p <= 1.0, "{name}: {p}");
+            }
         }
     }
 

@@ -1,7 +1,7 @@
 //! Dataset statistics, computed the same way for a procedural world and for the real Matterport/R2R/REVERIE files,
 //! and printed side by side as a markdown table.
 
-use std::collections::{BTreeSet, HashSet};
+use std::collections::{BTreeMap, BTreeSet, HashSet};
 use std::path::{Path, PathBuf};
 
 use sali_eval::{Connectivity, R2rEpisode};
@@ -75,8 +75,23 @@ pub struct DatasetStats {
     pub objects_per_viewpoint: Option<f64>,
     /// Mean distinct mpcat40 classes of furniture per room (procedural houses only).
     pub classes_per_room: Option<f64>,
+    /// Mean rooms per house (procedural houses only).
+    pub rooms_per_house: Option<f64>,
+    /// Mean distinct rooms a path's viewpoints stand in (procedural houses only: real region labels are not in the
+    /// shared data).
+    pub rooms_per_path: Option<f64>,
+    /// Mean room terms (paper lexicon) per instruction: the measure of rooms per path both datasets have.
+    pub room_terms_per_instruction: f64,
     /// Fractions of instructions in the paper's subsets S1, S2, S3.
     pub subsets: [f64; 3],
+}
+
+/// Every `houses/*.json` of a procedural world, in file-name order.
+pub fn load_houses(dir: &Path) -> Result<Vec<House>> {
+    let entries = std::fs::read_dir(dir).map_err(|e| EnvError::io(dir, e))?;
+    let mut files: Vec<PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
+    files.sort();
+    files.iter().filter(|f| f.extension().is_some_and(|e| e == "json")).map(|f| House::load(f)).collect()
 }
 
 fn words(text: &str) -> impl Iterator<Item = String> + '_ {
@@ -87,6 +102,10 @@ impl DatasetStats {
     /// Compute the statistics of a dataset.
     pub fn compute(paths: &DatasetPaths) -> Result<DatasetStats> {
         let connectivity = Connectivity::load_all(&paths.connectivity)?;
+        let houses: BTreeMap<String, House> = match paths.houses.as_ref().filter(|p| p.is_dir()) {
+            Some(dir) => load_houses(dir)?.into_iter().map(|h| (h.scan.clone(), h)).collect(),
+            None => BTreeMap::new(),
+        };
         let mut s = DatasetStats::default();
         let (mut nodes, mut degree, mut edges, mut length) = (0usize, 0usize, 0usize, 0.0);
         for g in connectivity.graphs() {
@@ -108,6 +127,7 @@ impl DatasetStats {
 
         let mut vocabulary = HashSet::new();
         let (mut n_words, mut n_instr, mut vps, mut metres, mut subsets) = (0usize, 0usize, 0usize, 0.0, [0usize; 3]);
+        let (mut room_terms, mut path_rooms, mut paths_in_houses) = (0usize, 0usize, 0usize);
         for file in &paths.r2r {
             let bytes = read_file(file)?;
             let episodes: Vec<R2rEpisode> = serde_json::from_slice(&bytes).map_err(|e| EnvError::json(file, &e))?;
@@ -115,6 +135,16 @@ impl DatasetStats {
                 s.paths += 1;
                 vps += ep.path.len();
                 if let Ok(g) = connectivity.graph(&ep.scan) {
+                    if let Some(house) = houses.get(&ep.scan) {
+                        let rooms: BTreeSet<u32> = ep
+                            .path
+                            .iter()
+                            .filter_map(|v| g.index_of(v))
+                            .filter_map(|i| house.room_at([g.position(i)[0], g.position(i)[1]]).map(|r| r.id))
+                            .collect();
+                        path_rooms += rooms.len();
+                        paths_in_houses += 1;
+                    }
                     for pair in ep.path.windows(2) {
                         if let (Some(a), Some(b)) = (g.index_of(&pair[0]), g.index_of(&pair[1])) {
                             let pa = g.position(a);
@@ -130,6 +160,7 @@ impl DatasetStats {
                         n_words += 1;
                         vocabulary.insert(w);
                     }
+                    room_terms += sali_eval::subsets::count_terms(text).rooms;
                     for subset in sali_eval::subsets::classify(text) {
                         subsets[sali_eval::subsets::Subset::ALL.iter().position(|&x| x == subset).unwrap_or(0)] += 1;
                     }
@@ -141,6 +172,8 @@ impl DatasetStats {
         s.instruction_words = n_words as f64 / n_instr.max(1) as f64;
         s.vocabulary = vocabulary.len();
         s.subsets = subsets.map(|c| c as f64 / n_instr.max(1) as f64);
+        s.room_terms_per_instruction = room_terms as f64 / n_instr.max(1) as f64;
+        s.rooms_per_path = (paths_in_houses > 0).then(|| path_rooms as f64 / paths_in_houses as f64);
 
         if let Some(path) = paths.bboxes.as_ref().filter(|p| p.is_file()) {
             let bytes = read_file(path)?;
@@ -158,13 +191,9 @@ impl DatasetStats {
                 .sum();
             s.objects_per_viewpoint = Some(total as f64 / file.len().max(1) as f64);
         }
-        if let Some(dir) = paths.houses.as_ref().filter(|p| p.is_dir()) {
+        if !houses.is_empty() {
             let (mut rooms, mut classes) = (0usize, 0usize);
-            let entries = std::fs::read_dir(dir).map_err(|e| EnvError::io(dir, e))?;
-            let mut files: Vec<PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
-            files.sort();
-            for file in files.iter().filter(|f| f.extension().is_some_and(|e| e == "json")) {
-                let house = House::load(file)?;
+            for house in houses.values() {
                 for room in &house.rooms {
                     rooms += 1;
                     classes += house
@@ -177,6 +206,7 @@ impl DatasetStats {
                 }
             }
             s.classes_per_room = Some(classes as f64 / rooms.max(1) as f64);
+            s.rooms_per_house = Some(rooms as f64 / houses.len() as f64);
         }
         Ok(s)
     }
@@ -205,6 +235,9 @@ pub fn markdown_table(ours: Option<&DatasetStats>, real: Option<&DatasetStats>) 
         ),
         ("object names within 3 m of a viewpoint", Box::new(move |s| opt(s.objects_per_viewpoint))),
         ("furniture classes per room", Box::new(move |s| opt(s.classes_per_room))),
+        ("rooms per house", Box::new(move |s| opt(s.rooms_per_house))),
+        ("rooms a path stands in", Box::new(move |s| opt(s.rooms_per_path))),
+        ("room terms per instruction", Box::new(|s| format!("{:.2}", s.room_terms_per_instruction))),
     ];
     let mut out = String::from("| statistic | procedural world | real Matterport / R2R / REVERIE |\n|---|---|---|\n");
     for (name, f) in &rows {

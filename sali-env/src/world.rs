@@ -44,11 +44,48 @@ impl Split {
     }
 }
 
+/// A family of house sizes and world sizes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Preset {
+    /// Houses of 4–9 rooms (~32 viewpoints per scan) and a world of 20 houses: tests and the committed fixture.
+    #[default]
+    Small,
+    /// Houses of 14–26 rooms with corridors (~117 viewpoints per scan, as Matterport3D) and a training-scale world:
+    /// 100 train houses (17 paths each, 5,100 instructions), 12 val_unseen and 12 test houses.
+    Matterport,
+}
+
+impl Preset {
+    /// Every preset.
+    pub const ALL: [Preset; 2] = [Preset::Small, Preset::Matterport];
+
+    /// The name `--preset` takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Small => "small",
+            Preset::Matterport => "matterport",
+        }
+    }
+}
+
+impl std::str::FromStr for Preset {
+    type Err = EnvError;
+
+    fn from_str(s: &str) -> Result<Self> {
+        Preset::ALL.into_iter().find(|p| p.name() == s).ok_or_else(|| EnvError::InvalidConfig {
+            message: format!("unknown preset {s:?} (expected small or matterport)"),
+        })
+    }
+}
+
 /// Sizes of a generated world.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct WorldConfig {
     /// Master seed.
     pub seed: u64,
+    /// The preset the house generator and the sizes below started from.
+    pub preset: Preset,
     /// Houses of train (and val_seen).
     pub train_houses: usize,
     /// Houses of val_unseen.
@@ -71,10 +108,48 @@ pub struct WorldConfig {
     pub bboxes: BBoxConfig,
 }
 
+impl WorldConfig {
+    /// The sizes and generator settings of a preset, seed 0.
+    pub fn preset(preset: Preset) -> Self {
+        match preset {
+            Preset::Small => Self::default(),
+            Preset::Matterport => Self {
+                preset,
+                train_houses: 100,
+                val_unseen_houses: 12,
+                test_houses: 12,
+                paths_per_house: 17,
+                val_seen_paths_per_house: 3,
+                reverie_per_house: 8,
+                house: HouseConfig::matterport(),
+                ..Self::default()
+            },
+        }
+    }
+
+    /// Check that the configuration can produce a world: at least one house and one path per house, valid house
+    /// and path settings. (Whether each house can hold paths that long is found while generating.)
+    pub fn validate(&self) -> Result<()> {
+        let bad = |message: String| Err(EnvError::InvalidConfig { message });
+        if self.train_houses + self.val_unseen_houses + self.test_houses == 0 {
+            return bad("nothing to generate: 0 houses in every split".into());
+        }
+        if self.paths_per_house == 0 {
+            return bad("0 R2R paths per house: the world would have no episodes".into());
+        }
+        let [lo, hi] = self.episodes.hops;
+        if lo == 0 || lo > hi || hi > 40 {
+            return bad(format!("path hops {lo}–{hi}: need 1 ≤ min ≤ max ≤ 40"));
+        }
+        self.house.validate()
+    }
+}
+
 impl Default for WorldConfig {
     fn default() -> Self {
         Self {
             seed: 0,
+            preset: Preset::Small,
             train_houses: 12,
             val_unseen_houses: 4,
             test_houses: 4,
@@ -94,6 +169,9 @@ impl Default for WorldConfig {
 pub struct WorldManifest {
     /// Master seed.
     pub seed: u64,
+    /// The preset (worlds written before presets existed are small).
+    #[serde(default)]
+    pub preset: Preset,
     /// Houses of train.
     pub train_houses: usize,
     /// Houses of val_unseen.
@@ -113,6 +191,7 @@ impl WorldManifest {
     pub fn of(config: &WorldConfig) -> Self {
         Self {
             seed: config.seed,
+            preset: config.preset,
             train_houses: config.train_houses,
             val_unseen_houses: config.val_unseen_houses,
             test_houses: config.test_houses,
@@ -122,17 +201,18 @@ impl WorldManifest {
         }
     }
 
-    /// The configuration it describes (other settings at their defaults).
+    /// The configuration it describes (other settings at their preset's defaults).
     pub fn config(&self) -> WorldConfig {
         WorldConfig {
             seed: self.seed,
+            preset: self.preset,
             train_houses: self.train_houses,
             val_unseen_houses: self.val_unseen_houses,
             test_houses: self.test_houses,
             paths_per_house: self.paths_per_house,
             val_seen_paths_per_house: self.val_seen_paths_per_house,
             reverie_per_house: self.reverie_per_house,
-            ..WorldConfig::default()
+            ..WorldConfig::preset(self.preset)
         }
     }
 
@@ -250,15 +330,30 @@ fn generate_house(config: &WorldConfig, index: usize, split: Split) -> Result<Ge
                 &mut ids,
                 used,
             );
+            let short = (eps.r2r.len() < counts.r2r).then_some(("R2R paths", eps.r2r.len(), counts.r2r)).or(
+                (eps.reverie.len() < counts.reverie).then_some(("REVERIE goals", eps.reverie.len(), counts.reverie)),
+            );
             r2r.extend(eps.r2r.into_iter().map(|(e, s)| (split, e, s)));
             reverie.extend(eps.reverie.into_iter().map(|e| (split, e)));
+            short
         };
         let main = EpisodeCounts { r2r: config.paths_per_house, reverie: config.reverie_per_house };
-        add(split, main, 0, &mut used);
+        let mut short = add(split, main, 0, &mut used);
         if split == Split::Train {
             let seen =
                 EpisodeCounts { r2r: config.val_seen_paths_per_house, reverie: config.reverie_per_house.div_ceil(3) };
-            add(Split::ValSeen, seen, 1, &mut used);
+            short = short.or(add(Split::ValSeen, seen, 1, &mut used));
+        }
+        if let Some((what, got, wanted)) = short {
+            let [lo, hi] = config.episodes.hops;
+            last_error = Some(EnvError::Generation {
+                scan: scan.clone(),
+                message: format!(
+                    "only {got} of {wanted} {what} of {lo}–{hi} hops fit in its {} viewpoints",
+                    graph.viewpoints.len()
+                ),
+            });
+            continue;
         }
         return Ok(Generated { house: WorldHouse { split, house, graph, records }, bboxes, r2r, reverie });
     }
@@ -269,6 +364,7 @@ fn generate_house(config: &WorldConfig, index: usize, split: Split) -> Result<Ge
 impl World {
     /// Generate a world; houses are built in parallel, the result does not depend on the thread count.
     pub fn generate(config: &WorldConfig) -> Result<World> {
+        config.validate()?;
         let mut plan = Vec::new();
         for (split, n) in [
             (Split::Train, config.train_houses),

@@ -313,3 +313,42 @@ fn bboxes_list_near_objects_with_consistent_boxes() {
     }
     assert!(listed > 100, "only {listed} visible objects listed");
 }
+
+#[test]
+fn empty_or_impossible_worlds_are_refused() {
+    use sali_env::EnvError;
+    use sali_env::world::WorldConfig;
+    let nothing = WorldConfig { train_houses: 0, val_unseen_houses: 0, test_houses: 0, ..common::small_config(1) };
+    let err = World::generate(&nothing).unwrap_err();
+    assert!(matches!(&err, EnvError::InvalidConfig { message } if message.contains("0 houses")), "{err}");
+    let no_paths = WorldConfig { paths_per_house: 0, ..common::small_config(1) };
+    assert!(matches!(World::generate(&no_paths), Err(EnvError::InvalidConfig { .. })));
+    let mut backwards = common::small_config(1);
+    backwards.episodes.hops = [6, 4];
+    assert!(matches!(World::generate(&backwards), Err(EnvError::InvalidConfig { .. })));
+    // Paths of 30+ hops do not fit in a small house: every attempt fails and the error says why.
+    let mut long = WorldConfig { train_houses: 1, val_unseen_houses: 0, test_houses: 0, ..common::small_config(1) };
+    long.episodes.hops = [30, 35];
+    let err = World::generate(&long).unwrap_err();
+    assert!(matches!(&err, EnvError::Generation { message, .. } if message.contains("30–35 hops")), "{err}");
+}
+
+#[test]
+fn presets_round_trip_through_the_manifest() {
+    use sali_env::world::{Preset, WorldConfig, WorldManifest};
+    for preset in Preset::ALL {
+        let config = WorldConfig { seed: 5, ..WorldConfig::preset(preset) };
+        assert_eq!(WorldManifest::of(&config).config(), config);
+        assert_eq!(preset.name().parse::<Preset>().unwrap(), preset);
+    }
+    assert!("huge".parse::<Preset>().is_err());
+    let big = WorldConfig::preset(Preset::Matterport);
+    assert!(big.train_houses >= 100 && big.train_houses * big.paths_per_house * 3 >= 5000);
+    // A manifest written before presets existed reads as small.
+    let old: WorldManifest = serde_json::from_str(
+        r#"{"seed": 1, "train_houses": 2, "val_unseen_houses": 1, "test_houses": 1, "paths_per_house": 3,
+            "val_seen_paths_per_house": 1, "reverie_per_house": 1}"#,
+    )
+    .unwrap();
+    assert_eq!(old.preset, Preset::Small);
+}

@@ -4,9 +4,9 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::Context;
-use sali_env::world::{World, WorldConfig};
+use sali_env::world::{Preset, World, WorldConfig};
 
-/// Flags of `gen-world`.
+/// Flags of `gen-world`. Sizes left out take the preset's.
 #[derive(Debug, Clone, clap::Args)]
 pub struct GenWorldArgs {
     /// Output directory (created if missing).
@@ -15,46 +15,65 @@ pub struct GenWorldArgs {
     /// Master seed: the same seed writes the same bytes.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// House and world sizes: `matterport` (Matterport-sized houses, a training-scale world: 100 train, 12
+    /// val_unseen, 12 test houses) or `small` (4–9 rooms, 12 / 4 / 4 houses: tests and the committed fixture).
+    #[arg(long, default_value = "matterport")]
+    pub preset: Preset,
     /// Houses of train (their new paths form val_seen).
-    #[arg(long, default_value_t = 12)]
-    pub train_houses: usize,
+    #[arg(long)]
+    pub train_houses: Option<usize>,
     /// Houses of val_unseen.
-    #[arg(long, default_value_t = 4)]
-    pub val_unseen_houses: usize,
+    #[arg(long)]
+    pub val_unseen_houses: Option<usize>,
     /// Houses of test.
-    #[arg(long, default_value_t = 4)]
-    pub test_houses: usize,
+    #[arg(long)]
+    pub test_houses: Option<usize>,
     /// R2R paths per house (three instructions each).
-    #[arg(long, default_value_t = 12)]
-    pub paths_per_house: usize,
+    #[arg(long)]
+    pub paths_per_house: Option<usize>,
     /// R2R val_seen paths per training house.
-    #[arg(long, default_value_t = 3)]
-    pub val_seen_paths_per_house: usize,
+    #[arg(long)]
+    pub val_seen_paths_per_house: Option<usize>,
     /// REVERIE object goals per house.
-    #[arg(long, default_value_t = 6)]
-    pub reverie_per_house: usize,
+    #[arg(long)]
+    pub reverie_per_house: Option<usize>,
+    /// Fewest edges on a path (R2R: 4).
+    #[arg(long)]
+    pub min_hops: Option<usize>,
+    /// Most edges on a path (R2R: 6).
+    #[arg(long)]
+    pub max_hops: Option<usize>,
+}
+
+impl GenWorldArgs {
+    /// The world configuration the flags ask for.
+    pub fn config(&self) -> WorldConfig {
+        let mut config = WorldConfig { seed: self.seed, ..WorldConfig::preset(self.preset) };
+        let set = |field: &mut usize, flag: Option<usize>| *field = flag.unwrap_or(*field);
+        set(&mut config.train_houses, self.train_houses);
+        set(&mut config.val_unseen_houses, self.val_unseen_houses);
+        set(&mut config.test_houses, self.test_houses);
+        set(&mut config.paths_per_house, self.paths_per_house);
+        set(&mut config.val_seen_paths_per_house, self.val_seen_paths_per_house);
+        set(&mut config.reverie_per_house, self.reverie_per_house);
+        set(&mut config.episodes.hops[0], self.min_hops);
+        set(&mut config.episodes.hops[1], self.max_hops);
+        config
+    }
 }
 
 /// Generate and write the world.
 pub fn run(args: &GenWorldArgs) -> anyhow::Result<()> {
-    let config = WorldConfig {
-        seed: args.seed,
-        train_houses: args.train_houses,
-        val_unseen_houses: args.val_unseen_houses,
-        test_houses: args.test_houses,
-        paths_per_house: args.paths_per_house,
-        val_seen_paths_per_house: args.val_seen_paths_per_house,
-        reverie_per_house: args.reverie_per_house,
-        ..WorldConfig::default()
-    };
+    let config = args.config();
     let started = Instant::now();
     let world = World::generate(&config).context("generating the world")?;
     world.write(&args.out).with_context(|| format!("writing {}", args.out.display()))?;
     let r2r: usize = world.r2r.values().map(Vec::len).sum();
     let reverie: usize = world.reverie.values().map(Vec::len).sum();
     println!(
-        "wrote {} houses, {} viewpoints, {r2r} R2R paths, {reverie} REVERIE goals to {} in {:.1} s",
+        "wrote {} {} houses, {} viewpoints, {r2r} R2R paths, {reverie} REVERIE goals to {} in {:.1} s",
         world.houses.len(),
+        config.preset.name(),
         world.houses.iter().map(|h| h.graph.viewpoints.len()).sum::<usize>(),
         args.out.display(),
         started.elapsed().as_secs_f64()

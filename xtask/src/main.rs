@@ -53,9 +53,10 @@ pub(crate) fn project_root() -> PathBuf {
     manifest.parent().map(PathBuf::from).unwrap_or(manifest)
 }
 
-fn main() -> anyhow::Result<()> {
+/// Runs the task; a failure prints one `error:` line with its causes and exits with code 2.
+fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
-    match cli.task {
+    let result = match cli.task {
         Task::Eval(args) => eval::run(&args),
         Task::Bench(BenchTask::Eval(args)) => bench_eval::run(&args),
         Task::GenWorld(args) => gen_world::run(&args),
@@ -63,5 +64,12 @@ fn main() -> anyhow::Result<()> {
         Task::Reproject(args) => reproject::run(args),
         Task::ConvertDuet(args) => convert_duet::run(args),
         Task::CheckParity(args) => check_parity::run(args),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::from(2)
+        }
     }
 }

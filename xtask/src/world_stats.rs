@@ -1,9 +1,11 @@
-//! `cargo xtask world-stats`: statistics of a procedural world next to the real Matterport/R2R/REVERIE data.
+//! `cargo xtask world-stats`: statistics of a procedural world next to the real Matterport/R2R/REVERIE data, and how
+//! far its floor plans follow the room-adjacency and object-ensemble priors.
 
 use std::path::PathBuf;
 
 use anyhow::Context;
-use sali_env::stats::{DatasetPaths, DatasetStats, markdown_table};
+use sali_env::plan_stats::{AdjacencyStats, cooccurrence, cooccurrence_markdown};
+use sali_env::stats::{DatasetPaths, DatasetStats, load_houses, markdown_table};
 
 /// Flags of `world-stats`.
 #[derive(Debug, Clone, clap::Args)]
@@ -14,9 +16,12 @@ pub struct WorldStatsArgs {
     /// The real data (`matterport/connectivity`, `r2r/`, `reverie/BBoxes.json`); skipped when absent.
     #[arg(long, default_value = "../shared/data")]
     pub real: PathBuf,
+    /// Seed of the control's room-type shuffles.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
 }
 
-/// Print the markdown table.
+/// Print the markdown tables.
 pub fn run(args: &WorldStatsArgs) -> anyhow::Result<()> {
     let ours = DatasetStats::compute(&DatasetPaths::procedural(&args.world))
         .with_context(|| format!("reading the world in {}", args.world.display()))?;
@@ -30,5 +35,11 @@ pub fn run(args: &WorldStatsArgs) -> anyhow::Result<()> {
         None
     };
     print!("{}", markdown_table(Some(&ours), real.as_ref()));
+    let houses_dir = args.world.join("houses");
+    let houses = load_houses(&houses_dir).with_context(|| format!("reading {}", houses_dir.display()))?;
+    println!();
+    print!("{}", AdjacencyStats::compute(&houses, args.seed).markdown());
+    println!("\nObjects of one ensemble predict each other (rooms of the ensemble's type):\n");
+    print!("{}", cooccurrence_markdown(&cooccurrence(&houses)));
     Ok(())
 }
