@@ -81,7 +81,7 @@ pub const ADJACENCY: &[AdjacencyPrior] = &[
     adj!(DiningRoom, FamilyRoom, Common, "part of the same public cluster"),
     adj!(LivingRoom, FamilyRoom, Common, "part of the same public cluster"),
     adj!(Entryway, LivingRoom, Related, "the front door leads into the main living space"),
-    adj!(Entryway, Hallway, Related, "the entry is where the circulation starts"),
+    adj!(Entryway, Hallway, Common, "the entry is where the circulation starts"),
     adj!(Entryway, Closet, Related, "the coat closet by the front door"),
     // The private cluster.
     adj!(Bedroom, Bathroom, Related, "the en-suite bathroom"),
@@ -90,7 +90,7 @@ pub const ADJACENCY: &[AdjacencyPrior] = &[
     adj!(Bathroom, Hallway, Common, "the shared bathroom opens onto the corridor"),
     adj!(Office, Hallway, Common, "the study off the corridor"),
     adj!(Closet, Hallway, Common, "the linen closet in the corridor"),
-    adj!(Hallway, Hallway, Common, "corridors meet corridors"),
+    adj!(Hallway, Hallway, Neutral, "corridors join where the plan makes them meet"),
     adj!(FamilyRoom, Hallway, Common, "the hallway joins the family room to the private rooms"),
     // Service rooms.
     adj!(LaundryRoom, Kitchen, Related, "laundry off the kitchen (shared plumbing)"),
@@ -128,10 +128,7 @@ pub const ADJACENCY: &[AdjacencyPrior] = &[
 
 /// The affinity of a pair of room types (symmetric; pairs not in [`ADJACENCY`] are neutral).
 pub fn affinity(a: RoomType, b: RoomType) -> Affinity {
-    ADJACENCY
-        .iter()
-        .find(|p| p.rooms == [a, b] || p.rooms == [b, a])
-        .map_or(Affinity::Neutral, |p| p.affinity)
+    ADJACENCY.iter().find(|p| p.rooms == [a, b] || p.rooms == [b, a]).map_or(Affinity::Neutral, |p| p.affinity)
 }
 
 /// Rooms a person walks through to reach others. Bathrooms, closets and laundry rooms are entered from one room and

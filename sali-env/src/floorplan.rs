@@ -3,7 +3,7 @@
 //!
 //! The plan is a binary space partition of a rectangle; large houses first get corridor strips along their long
 //! axis, which become hallways. Room types come from a house programme (every home has a living room, kitchen,
-//! bedroom and bathroom; larger homes draw more from a pool) and are assigned to rectangles by simulated annealing of
+//! bedroom and bathroom; larger homes draw more from a pool) and are assigned to rectangles by Metropolis sampling of
 //! one score: the log-odds of the door tree's room-type pairs plus how well each room's size suits its type. The door
 //! tree grows from the entrance along the best-scoring shared walls, entering bathrooms, closets and laundry rooms
 //! only as dead ends where the plan allows; a few extra doors join related public rooms. The priors shape the
@@ -43,6 +43,9 @@ pub struct HouseConfig {
     pub wall_thickness: f64,
     /// Scale of the noise on each shared wall's door score: larger makes houses depart further from the priors.
     pub door_noise: f64,
+    /// Temperature the room-type assignment is sampled at, in log-odds units: 1 draws plans with probability
+    /// proportional to the product of their doors' odds and size fits; towards 0 the single best plan.
+    pub type_temperature: f64,
 }
 
 impl HouseConfig {
@@ -58,7 +61,8 @@ impl HouseConfig {
             corridor_width: [1.4, 1.8],
             ceiling_height: [2.5, 2.9],
             wall_thickness: 0.12,
-            door_noise: 0.6,
+            door_noise: 1.5,
+            type_temperature: 1.0,
         }
     }
 
@@ -105,6 +109,9 @@ impl HouseConfig {
         if !(self.door_noise.is_finite() && self.door_noise >= 0.0) {
             return bad(format!("door noise {}: need ≥ 0", self.door_noise));
         }
+        if !(self.type_temperature.is_finite() && self.type_temperature > 0.0) {
+            return bad(format!("type temperature {}: need > 0", self.type_temperature));
+        }
         Ok(())
     }
 }
@@ -150,7 +157,7 @@ impl House {
         let walls = shared_walls(&plan.rects);
         let noise: Vec<f64> = walls.iter().map(|_| config.door_noise * gumbel(&mut rng)).collect();
         let programme = programme(&mut rng, plan.rects.len() - plan.corridors);
-        let types = assign_types(&mut rng, &plan, &walls, &noise, programme);
+        let types = assign_types(&mut rng, &plan, &walls, &noise, programme, config.type_temperature);
         let tree = door_tree(&types, &walls, &noise).ok_or_else(|| EnvError::Generation {
             scan: scan.into(),
             message: "rooms could not all be joined by doors".into(),
@@ -199,9 +206,10 @@ fn floor_plan(rng: &mut ChaCha8Rng, n: usize, config: &HouseConfig) -> Plan {
         // The largest room rectangle long enough for a corridor with rooms on both sides.
         let cw = cm(uniform(rng, config.corridor_width));
         let fits = |r: &Rect| r.width().max(r.depth()) >= 4.0 && r.width().min(r.depth()) >= cw + 2.0 * min_side;
-        let Some(i) = (0..rooms.len()).filter(|&i| fits(&rooms[i])).max_by(|&a, &b| {
-            rooms[a].area().total_cmp(&rooms[b].area()).then(b.cmp(&a))
-        }) else {
+        let Some(i) = (0..rooms.len())
+            .filter(|&i| fits(&rooms[i]))
+            .max_by(|&a, &b| rooms[a].area().total_cmp(&rooms[b].area()).then(b.cmp(&a)))
+        else {
             break;
         };
         let r = rooms[i];
@@ -211,9 +219,17 @@ fn floor_plan(rng: &mut ChaCha8Rng, n: usize, config: &HouseConfig) -> Plan {
         let c0 = cm((lo + (hi - lo) * uniform(rng, [0.35, 0.65]) - cw / 2.0).clamp(lo + min_side, hi - min_side - cw));
         let c1 = cm(c0 + cw);
         let (a, strip, b) = if along_x {
-            (Rect::new(r.min, [r.max[0], c0]), Rect::new([r.min[0], c0], [r.max[0], c1]), Rect::new([r.min[0], c1], r.max))
+            (
+                Rect::new(r.min, [r.max[0], c0]),
+                Rect::new([r.min[0], c0], [r.max[0], c1]),
+                Rect::new([r.min[0], c1], r.max),
+            )
         } else {
-            (Rect::new(r.min, [c0, r.max[1]]), Rect::new([c0, r.min[1]], [c1, r.max[1]]), Rect::new([c1, r.min[1]], r.max))
+            (
+                Rect::new(r.min, [c0, r.max[1]]),
+                Rect::new([c0, r.min[1]], [c1, r.max[1]]),
+                Rect::new([c1, r.min[1]], r.max),
+            )
         };
         rooms[i] = a;
         rooms.push(b);
@@ -394,14 +410,17 @@ fn size_fit(room: RoomType, rect: &Rect, mean_area: f64) -> f64 {
     -misfit * misfit - shape
 }
 
-/// Assign the programme's types to the non-corridor rectangles by simulated annealing of swaps, maximising the door
-/// tree's log-odds plus the size fits. Corridors are hallways.
+/// Assign the programme's types to the non-corridor rectangles by Metropolis sampling of swaps: annealed from a hot
+/// start down to `temperature`, then the state reached is the house's (not the best one seen), so plans are drawn
+/// in proportion to `exp(score / temperature)` — the door tree's log-odds plus the size fits. Corridors are
+/// hallways.
 fn assign_types(
     rng: &mut ChaCha8Rng,
     plan: &Plan,
     walls: &[SharedWall],
     noise: &[f64],
     mut programme: Vec<RoomType>,
+    temperature: f64,
 ) -> Vec<RoomType> {
     let n = plan.rects.len();
     let mean_area = plan.rects.iter().map(Rect::area).sum::<f64>() / n.max(1) as f64;
@@ -421,10 +440,12 @@ fn assign_types(
         return types;
     }
     let mut current = score(&types);
-    let mut best = (current, types.clone());
     let steps = 60 * free.len();
+    let hot = 3.0f64.max(temperature);
     for step in 0..steps {
-        let temperature = 2.0 * (0.02f64).powf(step as f64 / steps as f64);
+        // Geometric cooling over the first half, then sampling at the final temperature.
+        let t = (step as f64 / (steps as f64 / 2.0)).min(1.0);
+        let temp = hot * (temperature / hot).powf(t);
         let a = free[rng.random_range(0..free.len())];
         let b = free[rng.random_range(0..free.len())];
         if types[a] == types[b] {
@@ -432,17 +453,18 @@ fn assign_types(
         }
         types.swap(a, b);
         let next = score(&types);
-        let accept = next >= current || rng.random_range(0.0..1.0) < ((next - current) / temperature).exp();
+        let accept = next >= current || rng.random_range(0.0..1.0) < ((next - current) / temp).exp();
         if accept {
             current = next;
-            if current > best.0 {
-                best = (current, types.clone());
-            }
         } else {
             types.swap(a, b);
         }
     }
-    best.1
+    if current == f64::NEG_INFINITY {
+        // No swap found a connected plan; the caller reports it.
+        return types;
+    }
+    types
 }
 
 /// Doors of the tree, plus extra doors between non-dead-end rooms whose pair is common or related (an arch between

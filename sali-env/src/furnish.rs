@@ -2,12 +2,14 @@
 //! without overlaps, keeping doorways free. Members of an ensemble stand next to each other (the kitchen's counter
 //! run along one wall, nightstands beside the bed, the mirror above the sink).
 
-use rand::seq::IndexedRandom;
 use rand::RngExt;
+use rand::seq::IndexedRandom;
 use rand_chacha::ChaCha8Rng;
 
 use crate::house::{House, Object, Rect, Room, Shape, WallAxis};
-use crate::priors::{ENSEMBLE_ABSENT_FACTOR, ObjectKind, Placement, RoomType, ShapeKind, ensemble, object_kind, priors};
+use crate::priors::{
+    ENSEMBLE_ABSENT_FACTOR, ObjectKind, Placement, RoomType, ShapeKind, ensemble, object_kind, priors,
+};
 use crate::semantics::class_id;
 
 /// Furnish every room of `house` (doors and rooms already set); returns the objects with fresh instance ids.
@@ -171,10 +173,8 @@ impl Furnisher {
         let size = [cm(size[0]), cm(size[1]), cm(size[2])];
         let (shape, wall) = match kind.placement {
             Placement::AgainstWall => {
-                let beside = anchors
-                    .iter()
-                    .filter_map(|a| a.wall)
-                    .find_map(|wall| self.beside(rng, inner, room, size, wall));
+                let beside =
+                    anchors.iter().filter_map(|a| a.wall).find_map(|wall| self.beside(rng, inner, room, size, wall));
                 // An ensemble's first piece keeps room on both sides for the members that go beside it.
                 let first = beside.is_none() && ensemble_first;
                 let roomy = first.then(|| self.against_wall_with_margin(rng, inner, room, size, 0.6)).flatten();

@@ -10,8 +10,8 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-pub use crate::floorplan::HouseConfig;
 use crate::error::{EnvError, Result, read_file, write_file};
+pub use crate::floorplan::HouseConfig;
 use crate::priors::{OBJECT_KINDS, RoomType};
 use crate::semantics::NUM_CLASSES;
 

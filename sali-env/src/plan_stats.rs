@@ -192,7 +192,9 @@ impl AdjacencyStats {
                 max
             ));
         }
-        out.push_str("\n| rooms | affinity | doors | expected | lift | control lift |\n|---|---|---:|---:|---:|---:|\n");
+        out.push_str(
+            "\n| rooms | affinity | doors | expected | lift | control lift |\n|---|---|---:|---:|---:|---:|\n",
+        );
         for p in &self.pairs {
             out.push_str(&format!(
                 "| {} – {} | {} | {} | {:.1} | {:.2} | {:.2} |\n",
@@ -262,7 +264,8 @@ pub fn cooccurrence(houses: &[House]) -> Vec<Cooccurrence> {
 
 /// A markdown table of [`cooccurrence`].
 pub fn cooccurrence_markdown(rows: &[Cooccurrence]) -> String {
-    let mut out = String::from("| room | seen | predicted | P(predicted given seen) | P(predicted given not seen) | rooms |\n");
+    let mut out =
+        String::from("| room | seen | predicted | P(predicted given seen) | P(predicted given not seen) | rooms |\n");
     out.push_str("|---|---|---|---:|---:|---:|\n");
     for r in rows {
         out.push_str(&format!(

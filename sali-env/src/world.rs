@@ -330,9 +330,11 @@ fn generate_house(config: &WorldConfig, index: usize, split: Split) -> Result<Ge
                 &mut ids,
                 used,
             );
-            let short = (eps.r2r.len() < counts.r2r).then_some(("R2R paths", eps.r2r.len(), counts.r2r)).or(
-                (eps.reverie.len() < counts.reverie).then_some(("REVERIE goals", eps.reverie.len(), counts.reverie)),
-            );
+            let short = (eps.r2r.len() < counts.r2r).then_some(("R2R paths", eps.r2r.len(), counts.r2r)).or((eps
+                .reverie
+                .len()
+                < counts.reverie)
+                .then_some(("REVERIE goals", eps.reverie.len(), counts.reverie)));
             r2r.extend(eps.r2r.into_iter().map(|(e, s)| (split, e, s)));
             reverie.extend(eps.reverie.into_iter().map(|e| (split, e)));
             short
