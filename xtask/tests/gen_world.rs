@@ -1,0 +1,52 @@
+//! `cargo xtask gen-world` and `world-stats` as a user runs them: a small world is written and its statistics
+//! printed; requests that cannot give a world exit with code 2 and one `error:` line, writing nothing.
+
+use std::process::{Command, Output};
+
+fn xtask(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_xtask")).args(args).output().expect("run xtask")
+}
+
+#[test]
+fn a_small_world_is_written_and_described() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    let gen_args = [
+        "gen-world", "--out", out, "--preset", "small", "--seed", "3", "--train-houses", "1", "--val-unseen-houses", "1",
+        "--test-houses", "0", "--paths-per-house", "3", "--reverie-per-house", "1",
+    ];
+    let run = xtask(&gen_args);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(String::from_utf8_lossy(&run.stdout).contains("2 small houses"));
+    let manifest = std::fs::read_to_string(dir.path().join("world.json")).unwrap();
+    assert!(manifest.contains("\"preset\": \"small\""), "{manifest}");
+    let stats = xtask(&["world-stats", "--world", out, "--real", "/nonexistent"]);
+    assert!(stats.status.success(), "{}", String::from_utf8_lossy(&stats.stderr));
+    let table = String::from_utf8_lossy(&stats.stdout);
+    for row in ["viewpoints per scan", "rooms a path stands in", "mutual information", "| related |", "P(predicted"] {
+        assert!(table.contains(row), "no {row:?} in\n{table}");
+    }
+}
+
+#[test]
+fn impossible_worlds_exit_2_and_write_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("world");
+    let out = out.to_str().unwrap();
+    for extra in [
+        &["--train-houses", "0", "--val-unseen-houses", "0", "--test-houses", "0"][..],
+        &["--paths-per-house", "0"][..],
+        &["--min-hops", "6", "--max-hops", "4"][..],
+        &["--train-houses", "1", "--val-unseen-houses", "0", "--test-houses", "0", "--min-hops", "30", "--max-hops", "35"][..],
+    ] {
+        let mut args = vec!["gen-world", "--out", out, "--preset", "small"];
+        args.extend_from_slice(extra);
+        let run = xtask(&args);
+        let stderr = String::from_utf8_lossy(&run.stderr);
+        assert_eq!(run.status.code(), Some(2), "{extra:?}: {stderr}");
+        assert!(stderr.starts_with("error: ") && stderr.lines().count() == 1, "{extra:?}: {stderr}");
+        assert!(!dir.path().join("world").exists(), "{extra:?} wrote files");
+    }
+    let bad_preset = xtask(&["gen-world", "--out", out, "--preset", "huge"]);
+    assert_eq!(bad_preset.status.code(), Some(2));
+}
