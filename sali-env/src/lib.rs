@@ -25,6 +25,7 @@ pub mod bboxes;
 pub mod episodes;
 pub mod error;
 pub mod house;
+pub mod language;
 pub mod navgraph;
 pub mod observe;
 pub mod priors;

@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use sali_env::episodes::Style;
-use sali_env::house::{House, object_names};
+use sali_env::house::object_names;
 use sali_env::priors::RoomType;
 use sali_env::world::{Split, World};
 use sali_eval::subsets::{Subset, classify};
@@ -152,67 +152,59 @@ fn files_have_the_real_files_keys_and_types() {
     assert_eq!(scans.lines().count(), common::small_world().houses.len());
 }
 
-/// Room and object words of an instruction, longest match first.
-fn mentions(text: &str) -> (Vec<&'static str>, Vec<&'static str>) {
-    let lower = text.to_lowercase();
-    let mut rest = format!(" {} ", lower.replace(|c: char| !c.is_alphanumeric(), " "));
-    let mut rooms = Vec::new();
-    let mut objects = Vec::new();
-    let mut names: Vec<(&'static str, bool)> = RoomType::ALL.iter().map(|r| (r.name(), true)).collect();
-    names.extend(object_names().into_iter().map(|n| (n, false)));
-    names.sort_by_key(|(n, _)| std::cmp::Reverse(n.len()));
-    for (name, is_room) in names {
-        let needle = format!(" {name} ");
-        while let Some(i) = rest.find(&needle) {
-            rest.replace_range(i..i + needle.len(), " ");
-            if is_room { rooms.push(name) } else { objects.push(name) }
-        }
-    }
-    (rooms, objects)
-}
-
-fn path_neighbourhood(house: &House, positions: &[[f64; 3]]) -> (Vec<&'static str>, Vec<String>) {
-    let mut rooms = Vec::new();
-    for p in positions {
-        for room in &house.rooms {
-            if room.rect.grow(0.01).contains([p[0], p[1]]) {
-                rooms.push(room.room_type.name());
-            }
-        }
-    }
-    let objects = house
-        .objects
-        .iter()
-        .filter(|o| positions.iter().any(|p| o.footprint().distance_to([p[0], p[1]]) <= 3.0))
-        .map(|o| o.name.clone())
-        .collect();
-    (rooms, objects)
-}
-
 #[test]
 fn instructions_name_only_what_is_on_or_beside_the_path() {
     let world = common::small_world();
     let mut checked = 0;
+    let mut named = 0;
     for split in [Split::Train, Split::ValSeen, Split::ValUnseen] {
         for ep in &world.r2r[&split] {
             let h = world.house(&ep.scan).unwrap();
-            let positions: Vec<[f64; 3]> =
-                ep.path.iter().map(|id| h.graph.viewpoints[h.graph.index_of(id).unwrap()].position).collect();
-            let (near_rooms, near_objects) = path_neighbourhood(&h.house, &positions);
+            let positions = common::path_positions(world, &ep.scan, &ep.path);
             assert_eq!(ep.instructions.len(), 3);
             for text in &ep.instructions {
-                let (rooms, objects) = mentions(text);
-                for r in rooms {
-                    assert!(near_rooms.contains(&r), "{:?} names the {r} off the path: {text}", ep.path_id);
-                }
-                for o in objects {
-                    assert!(near_objects.iter().any(|n| n == o), "{} names a {o} off the path: {text}", ep.path_id);
-                }
+                let off = common::off_path(&h.house, &positions, text);
+                assert!(off.is_empty(), "path {} names {off:?} off the path: {text}", ep.path_id);
+                let (rooms, objects) = common::mentions(text);
+                named += rooms.len() + objects.len();
                 checked += 1;
             }
         }
     }
     assert!(checked > 50, "{checked} instructions checked");
+    assert!(named > 2 * checked, "only {named} names recognised in {checked} instructions");
+}
+
+#[test]
+fn the_path_check_catches_a_far_room_or_object() {
+    let world = common::small_world();
+    let (mut rooms, mut objects) = (0, 0);
+    for ep in &world.r2r[&Split::Train] {
+        let h = world.house(&ep.scan).unwrap();
+        let positions = common::path_positions(world, &ep.scan, &ep.path);
+        let far = |rect: &sali_env::house::Rect| positions.iter().all(|p| rect.distance_to([p[0], p[1]]) > 10.0);
+        // A room type absent from the house or 10 m away from the path, said through each of its synonyms.
+        if let Some(room) =
+            RoomType::ALL.into_iter().find(|&t| h.house.rooms.iter().filter(|r| r.room_type == t).all(|r| far(&r.rect)))
+        {
+            for word in sali_env::language::room_words(room) {
+                let text = format!("{} and stop in the {word}.", ep.instructions[0].trim_end_matches('.'));
+                assert!(!common::off_path(&h.house, &positions, &text).is_empty(), "{word} far away passes: {text}");
+            }
+            rooms += 1;
+        }
+        if let Some(object) = object_names()
+            .into_iter()
+            .find(|&n| h.house.objects.iter().filter(|o| o.name == n).all(|o| far(&o.footprint())))
+        {
+            for word in sali_env::language::object_words(object) {
+                let text = format!("Walk past the {word}. {}", ep.instructions[1]);
+                assert!(!common::off_path(&h.house, &positions, &text).is_empty(), "{word} far away passes: {text}");
+            }
+            objects += 1;
+        }
+    }
+    assert!(rooms > 0 && objects > 0, "no far room ({rooms}) or object ({objects}) to test with");
 }
 
 #[test]
