@@ -5,7 +5,7 @@
 use crate::episodes::{EpisodeConfig, SampledPath, heading_between, wrap_angle};
 use crate::house::{House, Object};
 use crate::navgraph::NavGraph;
-use crate::priors::{RoomType, SizeClass};
+use crate::priors::{RoomType, SizeClass, object_kind};
 
 /// A side of the walking direction.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -63,6 +63,10 @@ pub(crate) struct RoomRef {
     pub master: bool,
     /// A bathroom with neither bathtub nor shower.
     pub powder: bool,
+    /// No furniture at all.
+    pub empty: bool,
+    /// No window.
+    pub windowless: bool,
     /// A room sharing a door with it that the path is in or passes within 3 m (for "the bathroom next to the
     /// bedroom").
     pub neighbour: Option<Box<RoomRef>>,
@@ -73,6 +77,10 @@ pub(crate) struct RoomRef {
 pub(crate) struct ObjRef {
     pub name: String,
     pub category: u8,
+    /// Taller (`Some(true)`) or lower (`Some(false)`) than most of its kind.
+    pub tall: Option<bool>,
+    /// Wider (`Some(true)`) or narrower (`Some(false)`) than most of its kind.
+    pub wide: Option<bool>,
 }
 
 /// Where the door taken lies among the doors of the room being left, counted along the walk.
@@ -89,10 +97,11 @@ pub(crate) enum DoorPlace {
 /// One event along a path.
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) enum Event {
-    Start { turn: Turn, room: Option<RoomRef>, leaves: bool },
+    /// `angle`: the signed turn in degrees (positive to the right), as for [`Event::Turn`].
+    Start { turn: Turn, angle: f64, room: Option<RoomRef>, leaves: bool },
     /// A straight stretch of this many metres ending at the next event.
     Walk { metres: f64 },
-    Turn { turn: Turn, at: Option<ObjRef> },
+    Turn { turn: Turn, angle: f64, at: Option<ObjRef> },
     Door { place: DoorPlace, into: Option<RoomRef> },
     Enter(RoomRef),
     PassRoom { room: RoomRef, side: Side },
@@ -163,6 +172,8 @@ impl<'a> Analyst<'a> {
         let long = w.max(d) >= 2.0 * w.min(d).max(1e-6);
         let has = |name: &str| self.house.objects.iter().any(|o| o.room == id && o.name == name);
         let powder = kind == RoomType::Bathroom && !has("bathtub") && !has("shower");
+        let empty = !self.house.objects.iter().any(|o| o.room == id && o.name != "door" && o.name != "window");
+        let windowless = !has("window");
         let neighbour = self
             .house
             .doors
@@ -176,7 +187,8 @@ impl<'a> Analyst<'a> {
             .filter_map(|n| self.house.rooms.get(n as usize))
             .find(|n| n.room_type != kind)
             .map(|n| Box::new(self.plain_ref(n.id)));
-        Some(RoomRef { id, kind, size, long, master: self.largest_bedroom() == Some(id), powder, neighbour })
+        let master = self.largest_bedroom() == Some(id);
+        Some(RoomRef { id, kind, size, long, master, powder, empty, windowless, neighbour })
     }
 
     fn plain_ref(&self, id: u32) -> RoomRef {
@@ -187,6 +199,8 @@ impl<'a> Analyst<'a> {
             long: false,
             master: false,
             powder: false,
+            empty: false,
+            windowless: false,
             neighbour: None,
         });
         r.neighbour = None;
@@ -194,7 +208,29 @@ impl<'a> Analyst<'a> {
     }
 
     fn obj_ref(o: &Object) -> ObjRef {
-        ObjRef { name: o.name.clone(), category: o.category }
+        // Where a size falls in its kind's range: the top or bottom quarter earns an adjective.
+        let grade = |v: f64, [lo, hi]: [f64; 2]| {
+            let t = (v - lo) / (hi - lo);
+            if hi - lo < 0.05 {
+                None
+            } else if t > 0.75 {
+                Some(true)
+            } else if t < 0.25 {
+                Some(false)
+            } else {
+                None
+            }
+        };
+        let kind = object_kind(&o.name);
+        let f = o.footprint();
+        let z = o.shapes.first().map_or([0.0, 0.0], |s| s.z_range());
+        let tall = kind.and_then(|k| grade(z[1] - z[0], k.height));
+        // The catalogue's width runs along the wall, the longer side unless its depth range is the larger.
+        let wide = kind.and_then(|k| {
+            let side = if k.width[1] >= k.depth[1] { f.width().max(f.depth()) } else { f.width().min(f.depth()) };
+            grade(side, k.width)
+        });
+        ObjRef { name: o.name.clone(), category: o.category, tall, wide }
     }
 
     /// Furniture (not doors or windows) in `room` within `radius` of `p`, nearest first.
@@ -242,8 +278,10 @@ impl<'a> Analyst<'a> {
 
         let first_room = room_of(0);
         let leaves = (1..n).any(|i| room_of(i) != first_room);
+        let start = wrap_angle(heading(0) - path.heading);
         let mut events = vec![Event::Start {
-            turn: classify_turn(wrap_angle(heading(0) - path.heading)),
+            turn: classify_turn(start),
+            angle: start.to_degrees(),
             room: first_room.and_then(rref),
             leaves,
         }];
@@ -254,7 +292,8 @@ impl<'a> Analyst<'a> {
         let mut walked = 0.0;
         for i in 1..n {
             walked += dist(pos[i - 1], pos[i]);
-            let turn = if i < n - 1 { classify_turn(wrap_angle(heading(i) - heading(i - 1))) } else { Turn::Straight };
+            let angle = if i < n - 1 { wrap_angle(heading(i) - heading(i - 1)) } else { 0.0 };
+            let turn = classify_turn(angle);
             if turn != Turn::Straight {
                 events.push(Event::Walk { metres: walked });
                 walked = 0.0;
@@ -266,7 +305,7 @@ impl<'a> Analyst<'a> {
                 if let Some(o) = at {
                     mentioned.push(&o.name);
                 }
-                events.push(Event::Turn { turn, at: at.map(Self::obj_ref) });
+                events.push(Event::Turn { turn, angle: angle.to_degrees(), at: at.map(Self::obj_ref) });
             }
             let room = room_of(i);
             let changed = room != current;

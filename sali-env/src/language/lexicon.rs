@@ -77,11 +77,11 @@ pub(crate) const COLOURS: &[&str] =
     &["red", "orange", "yellow", "green", "turquoise", "blue", "purple", "pink", "brown", "grey", "white"];
 
 /// Adjectives of a room smaller than most of its type.
-pub(crate) const SMALL: &[&str] = &["small", "little", "tiny", "compact", "modest", "cosy", "snug", "cramped"];
+pub(crate) const SMALL: &[&str] = &["small", "little", "tiny", "compact", "modest", "cosy", "snug", "cramped", "petite", "poky", "pokey", "minute"];
 /// Adjectives of a room larger than most of its type.
-pub(crate) const LARGE: &[&str] = &["large", "big", "spacious", "roomy", "huge", "generous", "sizeable", "grand"];
+pub(crate) const LARGE: &[&str] = &["large", "big", "spacious", "roomy", "huge", "generous", "sizeable", "grand", "vast", "ample", "massive", "enormous", "expansive"];
 /// Adjectives of an elongated room.
-pub(crate) const LONG: &[&str] = &["long", "narrow", "elongated", "lengthy", "skinny", "slim"];
+pub(crate) const LONG: &[&str] = &["long", "narrow", "elongated", "lengthy", "skinny", "slim", "extended", "stretched", "lengthened"];
 
 /// Ordinals of doors and rooms counted along the walk.
 pub(crate) const ORDINALS: &[&str] = &["first", "second", "third", "fourth"];
@@ -97,7 +97,7 @@ pub(crate) const SIDES: &[&str] = &["left", "right"];
 
 /// Distances shorter than two metres.
 pub(crate) const FEW_STEPS: &[&str] =
-    &["a few steps", "a couple of steps", "a short distance", "a little way", "a step or two", "a few paces"];
+    &["a few steps", "a couple of steps", "a short distance", "a little way", "a step or two", "a few paces", "just a bit", "a tiny bit", "barely a metre", "a tad", "one or two steps", "a pace or two", "very little"];
 /// Distance templates with a number: `{n}` is a number word.
 pub(crate) const METRES: &[&str] = &[
     "about {n} metres",
@@ -134,6 +134,24 @@ pub(crate) const MOVE: &[&str] = &[
     "amble",
     "stride",
     "cut",
+    "saunter",
+    "march",
+    "tread",
+    "trek",
+    "roam",
+    "venture",
+    "progress",
+    "push on",
+    "forge ahead",
+    "press ahead",
+    "pass",
+    "meander",
+    "jog",
+    "trot",
+    "tiptoe",
+    "scoot",
+    "ramble",
+    "glide",
 ];
 /// Movement without a goal.
 pub(crate) const FORWARD: &[&str] = &[
@@ -158,6 +176,18 @@ pub(crate) const FORWARD: &[&str] = &[
     "head straight on",
     "keep moving",
     "walk on",
+    "keep heading the same way",
+    "maintain that direction",
+    "stay on course",
+    "hold your course",
+    "stay straight",
+    "keep straight on",
+    "go onward",
+    "continue onward",
+    "walk onward",
+    "proceed straight",
+    "follow the path ahead",
+    "keep walking straight",
 ];
 /// Movement with a distance `{d}`.
 pub(crate) const FORWARD_DISTANCE: &[&str] = &[
@@ -186,6 +216,12 @@ pub(crate) const TURN: &[&str] = &[
     "rotate {s}",
     "hook {s}",
     "spin {s}",
+    "turn {s} immediately",
+    "turn sharply {s}",
+    "make a sharp {s}",
+    "take a sharp {s}",
+    "do a {s} turn",
+    "turn hard {s}",
 ];
 /// Slight turns to a side `{s}`.
 pub(crate) const SLIGHT: &[&str] = &[
@@ -201,6 +237,11 @@ pub(crate) const SLIGHT: &[&str] = &[
     "drift {s}",
     "turn a bit to the {s}",
     "edge {s}",
+    "bend {s}",
+    "lean {s}",
+    "go slightly {s}",
+    "turn gently {s}",
+    "follow the curve {s}",
 ];
 /// Turning around.
 pub(crate) const AROUND: &[&str] = &[
@@ -214,6 +255,10 @@ pub(crate) const AROUND: &[&str] = &[
     "turn round",
     "reverse direction",
     "about face",
+    "turn yourself around",
+    "do an about turn",
+    "rotate all the way around",
+    "swing around",
 ];
 /// Turns at a landmark: `{t}` a turn clause, `{o}` the landmark.
 pub(crate) const TURN_AT: &[&str] = &[
@@ -225,6 +270,9 @@ pub(crate) const TURN_AT: &[&str] = &[
     "{t} just before {o}",
     "{t} right at {o}",
     "{t} beside {o}",
+    "{t} as soon as you pass {o}",
+    "{t} right after {o}",
+    "{t} across from {o}",
 ];
 /// Turns at a landmark, landmark first.
 pub(crate) const TURN_AT_FRONT: &[&str] =
@@ -241,6 +289,15 @@ pub(crate) const EXIT: &[&str] = &[
     "come out of {r}",
     "depart {r}",
     "make your exit from {r}",
+    "{m} away from {r}",
+    "walk away from {r}",
+    "leave {r} behind",
+    "get yourself out of {r}",
+    "exit out of {r}",
+    "exit {r} entirely",
+    "vacate {r}",
+    "quit {r}",
+    "withdraw from {r}",
 ];
 /// Crossing the start room `{r}` without leaving it.
 pub(crate) const ACROSS: &[&str] = &[
@@ -251,6 +308,13 @@ pub(crate) const ACROSS: &[&str] = &[
     "{m} to the other side of {r}",
     "{m} along {r}",
     "{m} further into {r}",
+    "{m} down {r}",
+    "{m} up {r}",
+    "follow {r}",
+    "{m} the length of {r}",
+    "{m} straight through {r}",
+    "make your way across {r}",
+    "{m} past the middle of {r}",
 ];
 /// Entering a room `{r}`.
 pub(crate) const ENTER: &[&str] = &[
@@ -265,6 +329,21 @@ pub(crate) const ENTER: &[&str] = &[
     "get into {r}",
     "go on into {r}",
     "{m} on into {r}",
+    "{m} toward {r}",
+    "{m} towards {r}",
+    "venture into {r}",
+    "wander into {r}",
+    "head inside {r}",
+    "make it into {r}",
+    "move on into {r}",
+    "walk right into {r}",
+    "cross the threshold into {r}",
+    "go in to {r}",
+    "{m} in to {r}",
+    "pop into {r}",
+    "proceed into {r}",
+    "emerge into {r}",
+    "arrive in {r}",
 ];
 /// Entering a room `{r}`, said as what will happen (not an imperative).
 pub(crate) const ENTER_STATE: &[&str] = &[
@@ -275,6 +354,12 @@ pub(crate) const ENTER_STATE: &[&str] = &[
     "you are now in {r}",
     "this leads you into {r}",
     "you will end up in {r}",
+    "you will arrive in {r}",
+    "you will reach {r}",
+    "this brings you into {r}",
+    "this takes you to {r}",
+    "that will bring you to {r}",
+    "soon you will be in {r}",
 ];
 /// Entering a room `{r}` as a subordinate lead ("after entering the kitchen, ...").
 pub(crate) const ENTER_LEAD: &[&str] = &[
@@ -307,6 +392,11 @@ pub(crate) const THROUGH_DOOR: &[&str] = &[
     "use {x}",
     "{m} out {x}",
     "slip through {x}",
+    "cross the threshold of {x}",
+    "walk out via {x}",
+    "leave by {x}",
+    "exit via {x}",
+    "go through {x} in front of you",
 ];
 /// Going through a door phrase `{x}` into a room `{r}`.
 pub(crate) const THROUGH_DOOR_INTO: &[&str] = &[
@@ -317,6 +407,9 @@ pub(crate) const THROUGH_DOOR_INTO: &[&str] = &[
     "use {x} to enter {r}",
     "enter {r} through {x}",
     "step through {x} into {r}",
+    "cross through {x} into {r}",
+    "go via {x} into {r}",
+    "{m} through {x}, entering {r}",
 ];
 /// Door phrases (with the object term "door"); `{n}` ordinal, `{s}` side.
 pub(crate) const DOOR_ORDINAL: &[&str] = &[
@@ -348,6 +441,10 @@ pub(crate) const PASS_SIDE: &[&str] = &[
     "go by {o} on the {s}",
     "{m} past {o}, keeping {it} on your {s}",
     "{m} with {o} to your {s}",
+    "{m} past {o}, which will be on your {s}",
+    "{m} on, passing {o} on the {s}",
+    "{m} while keeping {o} to your {s}",
+    "brush past {o} on your {s}",
 ];
 /// Passing an object `{o}`.
 pub(crate) const PASS: &[&str] = &[
@@ -359,6 +456,17 @@ pub(crate) const PASS: &[&str] = &[
     "{m} by {o}",
     "skirt {o}",
     "{m} around {o}",
+    "{m} beyond {o}",
+    "keep going past {o}",
+    "{m} straight past {o}",
+    "move past {o}",
+    "stride past {o}",
+    "{m} just past {o}",
+    "slip past {o}",
+    "head past {o}",
+    "{m} right by {o}",
+    "go straight by {o}",
+    "{m} on past {o}",
 ];
 /// Passing an object `{a}` (indefinite), said as what will be seen.
 pub(crate) const PASS_SEE: &[&str] = &[
@@ -370,6 +478,13 @@ pub(crate) const PASS_SEE: &[&str] = &[
     "look out for {a} on your {s}",
     "keep an eye out for {a} on your {s}",
     "{a} will be on your {s}",
+    "you may notice {a} on your {s}",
+    "you might spot {a} on the {s}",
+    "watch for {a} on your {s}",
+    "you should be able to see {a} on your {s}",
+    "on your {s} you will see {a}",
+    "to your {s} there will be {a}",
+    "you will walk by {a} on the {s}",
 ];
 /// Passing a room `{r}` on a side `{s}` without entering it.
 pub(crate) const PASS_ROOM: &[&str] = &[
@@ -382,6 +497,11 @@ pub(crate) const PASS_ROOM: &[&str] = &[
     "keep going past {r}",
     "you will pass {r} on your {s}",
     "{r} will be on your {s}; keep going",
+    "{m} past {r} without entering it",
+    "pass {r} but do not go in",
+    "continue past {r}, leaving it on your {s}",
+    "leave {r} on your {s}",
+    "do not turn into {r}",
 ];
 /// Door phrases naming the room `{r}` behind them (objects + rooms).
 pub(crate) const PASS_ROOM_DOOR: &[&str] =
@@ -401,6 +521,15 @@ pub(crate) const NEAR: &[&str] = &[
     "a step away from",
     "within reach of",
     "at",
+    "adjacent to",
+    "nearby",
+    "near to",
+    "right beside",
+    "immediately next to",
+    "just beside",
+    "within a step of",
+    "up close to",
+    "close by",
 ];
 /// Stopping verbs.
 pub(crate) const STOP: &[&str] = &[
@@ -418,6 +547,23 @@ pub(crate) const STOP: &[&str] = &[
     "wait there",
     "park yourself",
     "rest",
+    "freeze",
+    "linger",
+    "settle",
+    "hold still",
+    "stop moving",
+    "hang back",
+    "stay put",
+    "hold your position",
+    "wait patiently",
+    "stand by",
+    "remain standing",
+    "come to rest",
+    "cease walking",
+    "end your walk",
+    "finish up",
+    "wait for further instructions",
+    "stop and stay",
 ];
 /// Stopping by an object `{o}` in a room `{r}`; `{p}` a nearness preposition, `{st}` a stop verb.
 pub(crate) const GOAL_ROOM_OBJECT: &[&str] = &[
@@ -431,6 +577,10 @@ pub(crate) const GOAL_ROOM_OBJECT: &[&str] = &[
     "enter {r} and {st} {p} {o}",
     "find {o} in {r} and {st} there",
     "the destination is {o} in {r}",
+    "head into {r} and {st} {p} {o}",
+    "once you reach {r}, {st} {p} {o}",
+    "{st} {p} {o} inside {r}",
+    "the final spot is {p} {o} in {r}",
 ];
 /// Stopping in a room `{r}`.
 pub(crate) const GOAL_ROOM: &[&str] = &[
@@ -447,6 +597,12 @@ pub(crate) const GOAL_ROOM: &[&str] = &[
     "{st} a few steps into {r}",
     "the goal is {r}",
     "{st} there, in {r}",
+    "{st} once you have entered {r}",
+    "{st} right inside {r}",
+    "{st} as you arrive in {r}",
+    "{st} upon reaching {r}",
+    "{st} when you get into {r}",
+    "you will find the goal in {r}",
 ];
 /// Stopping by an object `{o}`.
 pub(crate) const GOAL_OBJECT: &[&str] = &[
@@ -460,13 +616,24 @@ pub(crate) const GOAL_OBJECT: &[&str] = &[
     "{st} as soon as you reach {o}",
     "the destination is right {p} {o}",
     "{st} in front of {o}",
+    "{st} directly {p} {o}",
+    "locate {o} and {st} {p} {it}",
+    "search for {a} and {st} {p} {it}",
+    "{st} once {o} is right beside you",
+    "head for {o} and {st} there",
+    "approach {o} and {st}",
+    "the final spot is {p} {o}",
+    "{st} there, {p} {o}",
+    "end up {p} {o}",
+    "the place to {st} is {p} {o}",
+    "wait {p} {o} until told otherwise",
 ];
 /// Stopping between two objects `{o}` and `{o2}`.
 pub(crate) const GOAL_BETWEEN: &[&str] =
     &["{st} between {o} and {o2}", "{st} in the space between {o} and {o2}", "{st} halfway between {o} and {o2}"];
 /// Stopping with nothing to name.
 pub(crate) const GOAL_PLAIN: &[&str] =
-    &["stop there", "wait there", "stop right there", "halt there", "stand there and wait", "stop and wait"];
+    &["stop there", "wait there", "stop right there", "halt there", "stand there and wait", "stop and wait", "stop right here", "that is where you stop", "stop at that point"];
 
 /// Openings of an instruction.
 pub(crate) const OPENERS: &[&str] = &[
@@ -483,9 +650,26 @@ pub(crate) const OPENERS: &[&str] = &[
     "so,",
     "from here,",
     "right away,",
+    "hello,",
+    "hi,",
+    "hey,",
+    "welcome,",
+    "let us begin:",
+    "here we go:",
+    "to begin,",
+    "all right,",
+    "well,",
+    "first of all,",
+    "for this one,",
+    "ok so,",
+    "um,",
+    "when you are ready,",
+    "if you do not mind,",
+    "so then,",
+    "okay then,",
 ];
 /// Politeness before an imperative.
-pub(crate) const POLITE: &[&str] = &["please", "kindly", "please just", "please go ahead and"];
+pub(crate) const POLITE: &[&str] = &["please", "kindly", "please just", "please go ahead and", "now please"];
 /// Closing remarks.
 pub(crate) const CLOSERS: &[&str] = &[
     "that is your destination.",
@@ -504,6 +688,21 @@ pub(crate) const CLOSERS: &[&str] = &[
     "that is where you should be.",
     "good job.",
     "done.",
+    "cheers.",
+    "great.",
+    "perfect.",
+    "nice work.",
+    "well done.",
+    "excellent.",
+    "mission accomplished.",
+    "you are finished.",
+    "all done.",
+    "that completes the task.",
+    "the task is complete.",
+    "you should be there now.",
+    "wait for me there.",
+    "enjoy.",
+    "that is all.",
 ];
 /// Connectives opening a following sentence.
 pub(crate) const NEXT: &[&str] = &[
@@ -518,13 +717,226 @@ pub(crate) const NEXT: &[&str] = &[
     "after this,",
     "from that point,",
     "following that,",
+    "subsequently,",
+    "thereafter,",
+    "following this,",
+    "once that is done,",
+    "after doing that,",
+    "having done that,",
+    "at this stage,",
+    "with that done,",
+    "soon after,",
+    "shortly after,",
+    "right after,",
 ];
 /// Connectives in the middle of a sentence between two imperatives.
 pub(crate) const AND: &[&str] = &["and", "and then", ", then", ", and", "and immediately", ", and then", "before you"];
 /// Subordinating leads: "once you {clause}, {clause}".
 pub(crate) const ONCE: &[&str] = &["once you", "when you", "after you", "as soon as you", "as you", "right after you"];
 /// The last sentence's lead.
-pub(crate) const FINALLY: &[&str] = &["finally,", "lastly,", "at last,", "in the end,", "to finish,", "eventually"];
+pub(crate) const FINALLY: &[&str] = &["finally,", "lastly,", "at last,", "in the end,", "to finish,", "eventually", "to wrap up,", "ultimately,", "at the very end,", "for the last part,", "as a last step,", "last of all,", "in closing,"];
+
+/// Adverbs a movement may take.
+pub(crate) const ADVERBS: &[&str] = &[
+    "slowly",
+    "carefully",
+    "quickly",
+    "briskly",
+    "calmly",
+    "casually",
+    "gently",
+    "directly",
+    "steadily",
+    "cautiously",
+    "leisurely",
+    "quietly",
+    "normally",
+    "confidently",
+    "purposefully",
+    "at a steady pace",
+    "at a normal pace",
+    "without stopping",
+    "for a moment",
+    "for a bit",
+];
+/// Remarks near the goal.
+pub(crate) const HINTS: &[&str] = &[
+    "you are almost there",
+    "nearly there",
+    "not far now",
+    "you are close",
+    "it is just ahead",
+    "you cannot miss it",
+    "only a little further",
+    "do not go too far",
+    "be careful not to overshoot",
+    "watch your step",
+    "almost done",
+    "you are nearly finished",
+    "the end is in sight",
+    "the goal is very close",
+    "it should be easy to spot",
+    "you are getting close",
+];
+/// A short path (under 7 m), said at the start.
+pub(crate) const SUMMARY_SHORT: &[&str] = &[
+    "this is a short walk",
+    "it is not far",
+    "this will not take long",
+    "it is only a short way",
+    "this one is quick",
+    "the trip is brief",
+    "it takes only seconds",
+    "the goal is nearby",
+];
+/// A long path (over 11 m), said at the start.
+pub(crate) const SUMMARY_LONG: &[&str] = &[
+    "this is a longer walk",
+    "it is a bit of a trek",
+    "the goal is some distance away",
+    "it will take a little while",
+    "this is a fairly long route",
+    "the journey is longish",
+];
+/// How many rooms a path crosses (`{n}` a number word), said at the start.
+pub(crate) const SUMMARY_ROOMS: &[&str] = &[
+    "you will pass through {n} rooms on the way",
+    "the route crosses {n} rooms",
+    "you go through {n} rooms in total",
+    "expect to walk through {n} rooms",
+    "the walk takes you through {n} rooms",
+];
+/// How many turns a path makes (`{n}` a number word), said at the start.
+pub(crate) const SUMMARY_TURNS: &[&str] = &[
+    "there are {n} turns on the way",
+    "you will make {n} turns",
+    "expect {n} turns",
+    "the route has {n} turns",
+    "you need to turn {n} times",
+];
+/// Where the walk starts, `{r}` the start room.
+pub(crate) const START_IN: &[&str] = &[
+    "you are starting in {r}",
+    "you begin in {r}",
+    "you start out in {r}",
+    "your starting point is {r}",
+    "right now you are in {r}",
+    "you are currently standing in {r}",
+];
+/// An object's size against its kind.
+pub(crate) const OBJ_TALL: &[&str] = &["tall", "high", "towering"];
+/// See [`OBJ_TALL`].
+pub(crate) const OBJ_LOW: &[&str] = &["short", "low"];
+/// See [`OBJ_TALL`].
+pub(crate) const OBJ_WIDE: &[&str] = &["wide", "large", "big", "broad"];
+/// See [`OBJ_TALL`].
+pub(crate) const OBJ_NARROW: &[&str] = &["narrow", "small", "slim", "little"];
+
+/// Encouragement in the middle of an instruction.
+pub(crate) const ENCOURAGE: &[&str] = &[
+    "you are doing fine",
+    "keep it up",
+    "so far so good",
+    "easy does it",
+    "no rush",
+    "take your time",
+    "there is no hurry",
+    "steady now",
+    "good, keep going",
+    "you are on the right track",
+    "stay alert",
+    "so far, so good",
+    "that part is simple",
+];
+/// Cautions in the middle of an instruction.
+pub(crate) const CAUTION: &[&str] = &[
+    "be careful",
+    "careful here",
+    "mind the corner",
+    "watch out for the furniture",
+    "mind your step",
+    "avoid bumping into anything",
+    "stay clear of the furniture",
+    "do not rush this part",
+    "pay attention here",
+    "look around as you go",
+];
+/// Adjectives of a room with no furniture.
+pub(crate) const EMPTY: &[&str] = &["empty", "bare", "unfurnished", "vacant"];
+/// Adjectives of a room without windows.
+pub(crate) const WINDOWLESS: &[&str] = &["windowless", "dim", "enclosed", "interior"];
+
+/// Turn angles that may be said in degrees, with their words.
+pub(crate) const DEGREES: &[(f64, &str)] = &[
+    (30.0, "thirty"),
+    (45.0, "forty-five"),
+    (60.0, "sixty"),
+    (90.0, "ninety"),
+    (120.0, "one hundred and twenty"),
+    (135.0, "one hundred and thirty-five"),
+    (150.0, "one hundred and fifty"),
+    (180.0, "one hundred and eighty"),
+];
+/// Turns said in degrees: `{n}` the angle's words, `{s}` the side.
+pub(crate) const TURN_DEGREES: &[&str] = &[
+    "turn about {n} degrees {s}",
+    "rotate roughly {n} degrees to the {s}",
+    "turn {n} degrees to your {s}",
+    "swivel around {n} degrees {s}",
+    "pivot approximately {n} degrees to the {s}",
+];
+/// Distance templates with digits (`{n}` a number in digits).
+pub(crate) const METRES_DIGITS: &[&str] = &["about {n} metres", "roughly {n} m", "around {n} meters", "{n} steps", "about {n} feet"];
+/// The digits a distance may take.
+pub(crate) const DIGITS: &[&str] = &[
+    "0", "1", "2", "3", "4", "5", "6", "7", "8", "9", "10", "11", "12", "13", "14", "15", "16", "17", "18", "19", "20",
+];
+/// Leaving the start room without naming it (objects-only style).
+pub(crate) const EXIT_GENERIC: &[&str] = &[
+    "leave the room you are in",
+    "exit your current room",
+    "get out of the starting room",
+    "{m} out of this room",
+    "step out of the room",
+    "walk out of the room you start in",
+];
+/// Crossing the start room without naming it (objects-only style).
+pub(crate) const ACROSS_GENERIC: &[&str] =
+    &["cross the room", "{m} across this room", "{m} to the other side of the room", "{m} through the room"];
+/// Entering a room without naming it (objects-only style).
+pub(crate) const ENTER_GENERIC: &[&str] = &[
+    "enter the next room",
+    "{m} into the adjoining room",
+    "go into the neighbouring room",
+    "step into the adjacent room",
+    "continue into the next space",
+    "{m} into the connecting room",
+    "you will come into another room",
+    "carry on into the neighboring room",
+];
+/// Where a furnishing stands, by the catalogue's placement.
+pub(crate) const AGAINST_WALL: &[&str] = &["against the wall", "along the wall", "pushed up against the wall"];
+/// See [`AGAINST_WALL`].
+pub(crate) const ON_WALL: &[&str] = &["on the wall", "hanging on the wall", "mounted on the wall"];
+/// See [`AGAINST_WALL`].
+pub(crate) const FREE_STANDING: &[&str] = &["standing on its own", "out in the open", "standing freely"];
+/// Confirming the goal by its object `{a}` (indefinite) or room `{r}`.
+pub(crate) const CONFIRM_OBJECT: &[&str] = &[
+    "if you see {a}, you are in the right place",
+    "you should be able to see {a} from there",
+    "you will know you are there when you see {a}",
+    "{a} should be right beside you",
+];
+/// See [`CONFIRM_OBJECT`].
+pub(crate) const CONFIRM_ROOM: &[&str] = &[
+    "if you are in {r}, you are in the right place",
+    "you should now be standing in {r}",
+    "make sure you are inside {r}",
+    "you will know you are there once you are in {r}",
+];
+/// How long the walk takes at a walking pace (`{n}` seconds).
+pub(crate) const SUMMARY_TIME: &[&str] =
+    &["the walk takes about {n} seconds", "it should take roughly {n} seconds", "this takes around {n} seconds"];
 
 /// Every template table, for [`super::vocabulary`].
 pub(crate) const TABLES: &[&[&str]] = &[
@@ -586,6 +998,33 @@ pub(crate) const TABLES: &[&[&str]] = &[
     FINALLY,
     ARTICLES,
     REVERIE_GOAL,
+    ADVERBS,
+    HINTS,
+    SUMMARY_SHORT,
+    SUMMARY_LONG,
+    SUMMARY_ROOMS,
+    SUMMARY_TURNS,
+    START_IN,
+    OBJ_TALL,
+    OBJ_LOW,
+    OBJ_WIDE,
+    OBJ_NARROW,
+    ENCOURAGE,
+    CAUTION,
+    EMPTY,
+    WINDOWLESS,
+    TURN_DEGREES,
+    METRES_DIGITS,
+    DIGITS,
+    EXIT_GENERIC,
+    ACROSS_GENERIC,
+    ENTER_GENERIC,
+    AGAINST_WALL,
+    ON_WALL,
+    FREE_STANDING,
+    CONFIRM_OBJECT,
+    CONFIRM_ROOM,
+    SUMMARY_TIME,
 ];
 
 /// Articles and pronouns the realiser puts before or for names.
@@ -602,6 +1041,8 @@ pub(crate) const OPENING_INTO: &[&str] = &[
     "go into the {n} room on the {s}, which is {r}",
     "turn into the {n} room to your {s}, {r}",
     "{m} through the {n} opening on the {s} into {r}",
+    "take the {n} {s} into {r}",
+    "take the {n} {s}, which leads into {r}",
 ];
 /// Rooms-only style: entering the only room on side `{s}`, which is `{r}`.
 pub(crate) const OPENING_SIDE_INTO: &[&str] =

@@ -174,6 +174,7 @@ fn grammar_texts() -> Vec<String> {
     texts.extend(lexicon::ROOM_WORDS.iter().flat_map(|(k, w)| w.iter().copied().chain([k.name()])).map(String::from));
     texts.extend(lexicon::OBJECT_WORDS.iter().flat_map(|(n, w)| w.iter().copied().chain([*n])).map(String::from));
     texts.extend(OBJECT_KINDS.iter().flat_map(|k| k.actions.iter().copied().chain([k.name])).map(String::from));
+    texts.extend(lexicon::DEGREES.iter().map(|(_, w)| (*w).to_owned()));
     texts.extend(["clean", "check"].map(String::from));
     texts
 }

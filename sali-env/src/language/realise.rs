@@ -9,7 +9,7 @@ use rand_chacha::ChaCha8Rng;
 use super::events::{DoorPlace, Event, ObjRef, RoomRef, Size, Turn};
 use super::lexicon as lx;
 use super::{object_words, room_words};
-use crate::priors::RoomType;
+use crate::priors::{Placement, RoomType, object_kind};
 use crate::semantics::class_colour;
 
 /// Fill the `{slot}`s of `template` from `slots`; an unknown slot is left empty.
@@ -127,8 +127,9 @@ impl Realiser<'_> {
         pick(self.rng, table)
     }
 
-    fn mv(&mut self) -> &'static str {
-        self.pick(lx::MOVE)
+    fn mv(&mut self) -> String {
+        let m = self.pick(lx::MOVE);
+        if self.chance(0.12 * self.detail) { format!("{m} {}", self.pick(lx::ADVERBS)) } else { m.to_owned() }
     }
 
     fn room_word(&mut self, r: &RoomRef) -> &'static str {
@@ -148,6 +149,10 @@ impl Realiser<'_> {
             None
         } else if r.long && (r.kind == RoomType::Hallway || self.chance(0.5)) {
             Some(self.pick(lx::LONG))
+        } else if r.empty && self.chance(0.5) {
+            Some(self.pick(lx::EMPTY))
+        } else if r.windowless && self.chance(0.25) {
+            Some(self.pick(lx::WINDOWLESS))
         } else {
             match r.size {
                 Size::Small => Some(self.pick(lx::SMALL)),
@@ -178,13 +183,30 @@ impl Realiser<'_> {
     fn object(&mut self, o: &ObjRef, definite: bool) -> String {
         let word = self.object_word(o);
         let colour = if self.chance(self.detail * 0.15) { colour_word(o.category) } else { None };
-        let phrase = match colour {
+        let size = match (o.tall, o.wide) {
+            _ if colour.is_some() || !self.chance(self.detail * 0.3) => None,
+            (Some(true), _) => Some(self.pick(lx::OBJ_TALL)),
+            (Some(false), _) if o.wide.is_none() || self.chance(0.5) => Some(self.pick(lx::OBJ_LOW)),
+            (_, Some(true)) => Some(self.pick(lx::OBJ_WIDE)),
+            (_, Some(false)) => Some(self.pick(lx::OBJ_NARROW)),
+            _ => None,
+        };
+        let phrase = match colour.or(size) {
             Some(c) => format!("{c} {word}"),
             None => word.to_owned(),
         };
-        if definite {
+        let placement = match object_kind(&o.name).map(|k| k.placement) {
+            _ if !definite || !self.chance(self.detail * 0.12) => None,
+            Some(Placement::AgainstWall) => Some(self.pick(lx::AGAINST_WALL)),
+            Some(Placement::OnWall) => Some(self.pick(lx::ON_WALL)),
+            Some(Placement::Free) => Some(self.pick(lx::FREE_STANDING)),
+            None => None,
+        };
+        if let Some(p) = placement {
+            format!("the {phrase} {p}")
+        } else if definite {
             format!("the {phrase}")
-        } else if o.name == "clothes" && colour.is_none() {
+        } else if o.name == "clothes" && colour.or(size).is_none() {
             format!("some {phrase}")
         } else if phrase.starts_with(['a', 'e', 'i', 'o', 'u']) {
             format!("an {phrase}")
@@ -197,7 +219,14 @@ impl Realiser<'_> {
         if o.name == "clothes" { "them" } else { "it" }
     }
 
-    fn turn(&mut self, turn: Turn) -> String {
+    fn turn(&mut self, turn: Turn, angle: f64) -> String {
+        // Now and then in degrees, when the angle is within 8° of a round one.
+        if turn != Turn::Straight && self.chance(0.12 * self.detail) {
+            let side = if angle > 0.0 { "right" } else { "left" };
+            if let Some((_, words)) = lx::DEGREES.iter().find(|(d, _)| (d - angle.abs()).abs() < 8.0) {
+                return fill(self.pick(lx::TURN_DEGREES), &[("n", words), ("s", side)]);
+            }
+        }
         match turn {
             Turn::Straight => self.pick(lx::FORWARD).to_owned(),
             Turn::Slight(s) => fill(self.pick(lx::SLIGHT), &[("s", s.word())]),
@@ -209,6 +238,19 @@ impl Realiser<'_> {
     fn distance(&mut self, metres: f64) -> String {
         if metres < 2.0 {
             return self.pick(lx::FEW_STEPS).to_owned();
+        }
+        if self.chance(0.25) && metres <= 20.0 {
+            let template = self.pick(lx::METRES_DIGITS);
+            let n = if template.ends_with("feet") {
+                metres * 3.28
+            } else if template.ends_with("steps") {
+                metres / 0.75
+            } else {
+                metres
+            };
+            if let Some(d) = lx::DIGITS.get(n.round() as usize) {
+                return fill(template, &[("n", d)]);
+            }
         }
         let number = |n: f64| lx::NUMBERS.get(n.round() as usize).copied();
         let feet = number(metres * 3.28).filter(|_| self.chance(0.2));
@@ -251,7 +293,7 @@ impl Realiser<'_> {
                 let f = self.pick(lx::FORWARD);
                 fill(self.pick(lx::UNTIL_ROOM), &[("f", f), ("r", &room)])
             }
-            _ => fill(self.pick(lx::ENTER), &[("m", m), ("r", &room)]),
+            _ => fill(self.pick(lx::ENTER), &[("m", &m), ("r", &room)]),
         };
         let lead = fill(self.pick(lx::ENTER_LEAD), &[("r", &room)]);
         Clause { lead: Some(lead), ..Clause::new(text) }
@@ -261,16 +303,24 @@ impl Realiser<'_> {
     fn clause(&mut self, event: &Event) -> Option<Clause> {
         let m = self.mv();
         let clause = match event {
-            Event::Start { turn, room, leaves } => {
-                let t = self.turn(*turn);
-                match room {
+            Event::Start { turn, angle, room, leaves } => {
+                let t = self.turn(*turn, *angle);
+                let rest = match room {
                     Some(r) if self.rooms => {
                         let room = self.room_phrase(r);
                         let table = if *leaves { lx::EXIT } else { lx::ACROSS };
-                        let rest = fill(self.pick(table), &[("m", m), ("r", &room)]);
-                        if *turn == Turn::Straight && self.chance(0.5) { rest } else { format!("{t} and {rest}") }
+                        Some(fill(self.pick(table), &[("m", &m), ("r", &room)]))
                     }
-                    _ => t,
+                    Some(_) if self.chance(0.4) => {
+                        let table = if *leaves { lx::EXIT_GENERIC } else { lx::ACROSS_GENERIC };
+                        Some(fill(self.pick(table), &[("m", &m)]))
+                    }
+                    _ => None,
+                };
+                match rest {
+                    Some(rest) if *turn == Turn::Straight && self.chance(0.5) => rest,
+                    Some(rest) => format!("{t} and {rest}"),
+                    None => t,
                 }
             }
             Event::Walk { metres } => {
@@ -278,13 +328,13 @@ impl Realiser<'_> {
                     return None;
                 }
                 let d = self.distance(*metres);
-                fill(self.pick(lx::FORWARD_DISTANCE), &[("m", m), ("d", &d)])
+                fill(self.pick(lx::FORWARD_DISTANCE), &[("m", &m), ("d", &d)])
             }
-            Event::Turn { turn, at } => {
+            Event::Turn { turn, angle, at } => {
                 if self.skim && self.chance(0.25) {
                     return None;
                 }
-                let t = self.turn(*turn);
+                let t = self.turn(*turn, *angle);
                 match at {
                     Some(o) if self.things && self.chance(0.3 + 0.4 * self.detail) => {
                         let o = self.object(o, true);
@@ -303,9 +353,9 @@ impl Realiser<'_> {
                     match into {
                         Some(r) if self.rooms => {
                             let room = self.room_phrase(r);
-                            fill(self.pick(lx::THROUGH_DOOR_INTO), &[("m", m), ("x", &x), ("r", &room)])
+                            fill(self.pick(lx::THROUGH_DOOR_INTO), &[("m", &m), ("x", &x), ("r", &room)])
                         }
-                        _ => fill(self.pick(lx::THROUGH_DOOR), &[("m", m), ("x", &x)]),
+                        _ => fill(self.pick(lx::THROUGH_DOOR), &[("m", &m), ("x", &x)]),
                     }
                 } else {
                     let r = into.as_ref()?;
@@ -314,7 +364,7 @@ impl Realiser<'_> {
                             let ord = self.ordinal(n, of)?;
                             let room = self.room_phrase(r);
                             let table = lx::OPENING_INTO;
-                            fill(self.pick(table), &[("m", m), ("n", ord), ("s", side.word()), ("r", &room)])
+                            fill(self.pick(table), &[("m", &m), ("n", ord), ("s", side.word()), ("r", &room)])
                         }
                         DoorPlace::Side { side, .. } if self.chance(0.5) => {
                             let room = self.room_phrase(r);
@@ -322,20 +372,21 @@ impl Realiser<'_> {
                         }
                         DoorPlace::Ahead if self.chance(0.4) => {
                             let room = self.room_phrase(r);
-                            fill(self.pick(lx::OPENING_AHEAD_INTO), &[("m", m), ("r", &room)])
+                            fill(self.pick(lx::OPENING_AHEAD_INTO), &[("m", &m), ("r", &room)])
                         }
                         _ => return Some(self.enter(r)),
                     }
                 }
             }
             Event::Enter(r) if self.rooms => return Some(self.enter(r)),
+            Event::Enter(_) if self.chance(0.4) => fill(self.pick(lx::ENTER_GENERIC), &[("m", &m)]),
             Event::PassRoom { room, side } if self.rooms => {
                 if !self.chance(0.25 + 0.5 * self.detail) {
                     return None;
                 }
                 let r = self.room_phrase(room);
                 let table = if self.things && self.chance(0.3) { lx::PASS_ROOM_DOOR } else { lx::PASS_ROOM };
-                fill(self.pick(table), &[("m", m), ("r", &r), ("s", side.word())])
+                fill(self.pick(table), &[("m", &m), ("r", &r), ("s", side.word())])
             }
             Event::Pass { object, side } if self.things => {
                 if self.skim && self.chance(0.5) {
@@ -345,11 +396,11 @@ impl Realiser<'_> {
                 match self.rng.random_range(0..3) {
                     0 => {
                         let o = self.object(object, true);
-                        fill(self.pick(lx::PASS), &[("m", m), ("o", &o)])
+                        fill(self.pick(lx::PASS), &[("m", &m), ("o", &o)])
                     }
                     1 => {
                         let o = self.object(object, true);
-                        fill(self.pick(lx::PASS_SIDE), &[("m", m), ("o", &o), ("s", side.word()), ("it", it)])
+                        fill(self.pick(lx::PASS_SIDE), &[("m", &m), ("o", &o), ("s", side.word()), ("it", it)])
                     }
                     _ => {
                         let a = self.object(object, false);
@@ -401,9 +452,79 @@ impl Realiser<'_> {
         Some(capitalise(&text) + ".")
     }
 
+    /// A remark on the whole path (its length, rooms or turns), said before the first clause; only true ones.
+    fn summary(&mut self, events: &[Event]) -> Option<Clause> {
+        let metres: f64 = events.iter().map(|e| if let Event::Walk { metres } = e { *metres } else { 0.0 }).sum();
+        let mut rooms: Vec<u32> = events
+            .iter()
+            .filter_map(|e| match e {
+                Event::Start { room: Some(r), .. } | Event::Enter(r) | Event::Door { into: Some(r), .. } => Some(r.id),
+                _ => None,
+            })
+            .collect();
+        rooms.sort_unstable();
+        rooms.dedup();
+        let turns = events.iter().filter(|e| matches!(e, Event::Turn { .. })).count();
+        let number = |n: usize| lx::NUMBERS.get(n).copied();
+        let text = match self.rng.random_range(0..5) {
+            4 => fill(self.pick(lx::SUMMARY_TIME), &[("n", number(metres.round() as usize)?)]),
+            0 if metres < 7.0 => self.pick(lx::SUMMARY_SHORT).to_owned(),
+            0 if metres > 11.0 => self.pick(lx::SUMMARY_LONG).to_owned(),
+            1 if self.rooms && rooms.len() >= 2 => fill(self.pick(lx::SUMMARY_ROOMS), &[("n", number(rooms.len())?)]),
+            2 if turns >= 2 => fill(self.pick(lx::SUMMARY_TURNS), &[("n", number(turns)?)]),
+            3 if self.rooms => {
+                let Some(Event::Start { room: Some(r), .. }) = events.first() else { return None };
+                let r = self.room_phrase(r);
+                fill(self.pick(lx::START_IN), &[("r", &r)])
+            }
+            _ => return None,
+        };
+        Some(Clause::new(text))
+    }
+
+    /// A check that the goal is reached, by its object or room.
+    fn confirm(&mut self, goal: &Event) -> Option<Clause> {
+        let Event::Goal { room, object, .. } = goal else { return None };
+        let text = match (room.as_ref().filter(|_| self.rooms), object.as_ref().filter(|_| self.things)) {
+            (_, Some(o)) if !self.rooms || self.chance(0.5) => {
+                let a = self.object(o, false);
+                fill(self.pick(lx::CONFIRM_OBJECT), &[("a", &a)])
+            }
+            (Some(r), _) => {
+                let r = self.room_phrase(r);
+                fill(self.pick(lx::CONFIRM_ROOM), &[("r", &r)])
+            }
+            _ => return None,
+        };
+        Some(Clause { imperative: false, ..Clause::new(text) })
+    }
+
     /// The instruction of `events`.
     pub(crate) fn instruction(&mut self, events: &[Event]) -> String {
-        let clauses: Vec<Clause> = events.iter().filter_map(|e| self.clause(e)).collect();
+        let mut clauses: Vec<Clause> = Vec::new();
+        if self.chance(0.35 * self.detail)
+            && let Some(c) = self.summary(events)
+        {
+            clauses.push(c);
+        }
+        for (i, e) in events.iter().enumerate() {
+            if i + 1 == events.len() && self.chance(0.2 * self.detail) {
+                clauses.push(Clause::new(self.pick(lx::HINTS).to_owned()));
+            }
+            if let Some(c) = self.clause(e) {
+                clauses.push(c);
+            }
+            if i + 1 == events.len()
+                && self.chance(0.15 * self.detail)
+                && let Some(c) = self.confirm(e)
+            {
+                clauses.push(c);
+            }
+            if i > 0 && i + 2 < events.len() && self.chance(0.06 * self.detail) {
+                let table = if self.chance(0.5) { lx::ENCOURAGE } else { lx::CAUTION };
+                clauses.push(Clause { imperative: false, ..Clause::new(self.pick(table).to_owned()) });
+            }
+        }
         self.join(clauses)
     }
 
