@@ -43,13 +43,14 @@ fn main() -> anyhow::Result<()> {
     let q = |p: f64| sorted.get(((sorted.len() as f64 - 1.0) * p) as usize).copied().unwrap_or(0.0);
     println!("houses {} (train {houses}), instructions {}", world.houses.len(), texts.len());
     println!("vocabulary {} (grammar {})", words.len(), sali_env::language::vocabulary().len());
-    println!("words per instruction: mean {mean:.1} std {std:.1}; p10 {} p50 {} p90 {} max {}", q(0.1), q(0.5), q(0.9), q(1.0));
     println!(
-        "S1 {:.3} S2 {:.3} S3 {:.3}",
-        subsets[0] as f64 / n,
-        subsets[1] as f64 / n,
-        subsets[2] as f64 / n
+        "words per instruction: mean {mean:.1} std {std:.1}; p10 {} p50 {} p90 {} max {}",
+        q(0.1),
+        q(0.5),
+        q(0.9),
+        q(1.0)
     );
+    println!("S1 {:.3} S2 {:.3} S3 {:.3}", subsets[0] as f64 / n, subsets[1] as f64 / n, subsets[2] as f64 / n);
     let step = (texts.len() / samples.max(1)).max(1);
     for t in texts.iter().step_by(step).take(samples) {
         println!("- {t}");

@@ -98,15 +98,39 @@ pub(crate) enum DoorPlace {
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) enum Event {
     /// `angle`: the signed turn in degrees (positive to the right), as for [`Event::Turn`].
-    Start { turn: Turn, angle: f64, room: Option<RoomRef>, leaves: bool },
+    Start {
+        turn: Turn,
+        angle: f64,
+        room: Option<RoomRef>,
+        leaves: bool,
+    },
     /// A straight stretch of this many metres ending at the next event.
-    Walk { metres: f64 },
-    Turn { turn: Turn, angle: f64, at: Option<ObjRef> },
-    Door { place: DoorPlace, into: Option<RoomRef> },
+    Walk {
+        metres: f64,
+    },
+    Turn {
+        turn: Turn,
+        angle: f64,
+        at: Option<ObjRef>,
+    },
+    Door {
+        place: DoorPlace,
+        into: Option<RoomRef>,
+    },
     Enter(RoomRef),
-    PassRoom { room: RoomRef, side: Side },
-    Pass { object: ObjRef, side: Side },
-    Goal { room: Option<RoomRef>, object: Option<ObjRef>, between: Option<ObjRef> },
+    PassRoom {
+        room: RoomRef,
+        side: Side,
+    },
+    Pass {
+        object: ObjRef,
+        side: Side,
+    },
+    Goal {
+        room: Option<RoomRef>,
+        object: Option<ObjRef>,
+        between: Option<ObjRef>,
+    },
 }
 
 /// Typical floor area of a room of this size class, m² (the generator's, measured; only the ratio matters).
@@ -249,8 +273,7 @@ impl<'a> Analyst<'a> {
 
     /// The events of `path`, in walking order.
     pub(crate) fn events(&self, path: &SampledPath) -> Vec<Event> {
-        let Some(stops) = path.nodes.iter().map(|&n| self.graph.viewpoints.get(n)).collect::<Option<Vec<_>>>()
-        else {
+        let Some(stops) = path.nodes.iter().map(|&n| self.graph.viewpoints.get(n)).collect::<Option<Vec<_>>>() else {
             return Vec::new();
         };
         let n = stops.len();
@@ -311,7 +334,9 @@ impl<'a> Analyst<'a> {
             let changed = room != current;
             if let Some(door) = stops[i].door {
                 let place = match current {
-                    Some(from) => self.door_place(door, from, pos[entered_at], heading(entered_at), i == entered_at + 1),
+                    Some(from) => {
+                        self.door_place(door, from, pos[entered_at], heading(entered_at), i == entered_at + 1)
+                    }
                     None => DoorPlace::Unknown,
                 };
                 events.push(Event::Door { place, into: if changed { room.and_then(rref) } else { None } });
@@ -329,7 +354,13 @@ impl<'a> Analyst<'a> {
                         continue;
                     }
                     let [a, b] = d.rooms;
-                    let other = if Some(a) == current { b } else if Some(b) == current { a } else { continue };
+                    let other = if Some(a) == current {
+                        b
+                    } else if Some(b) == current {
+                        a
+                    } else {
+                        continue;
+                    };
                     if on_path.contains(&other) || passed_rooms.contains(&other) {
                         continue;
                     }

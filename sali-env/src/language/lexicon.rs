@@ -77,11 +77,57 @@ pub(crate) const COLOURS: &[&str] =
     &["red", "orange", "yellow", "green", "turquoise", "blue", "purple", "pink", "brown", "grey", "white"];
 
 /// Adjectives of a room smaller than most of its type.
-pub(crate) const SMALL: &[&str] = &["small", "little", "tiny", "compact", "modest", "cosy", "snug", "cramped", "petite", "poky", "pokey", "minute"];
+pub(crate) const SMALL: &[&str] = &[
+    "small",
+    "little",
+    "tiny",
+    "compact",
+    "modest",
+    "cosy",
+    "snug",
+    "cramped",
+    "petite",
+    "poky",
+    "pokey",
+    "minute",
+    "diminutive",
+    "miniature",
+    "pint-sized",
+];
 /// Adjectives of a room larger than most of its type.
-pub(crate) const LARGE: &[&str] = &["large", "big", "spacious", "roomy", "huge", "generous", "sizeable", "grand", "vast", "ample", "massive", "enormous", "expansive"];
+pub(crate) const LARGE: &[&str] = &[
+    "large",
+    "big",
+    "spacious",
+    "roomy",
+    "huge",
+    "generous",
+    "sizeable",
+    "grand",
+    "vast",
+    "ample",
+    "massive",
+    "enormous",
+    "expansive",
+    "airy",
+    "capacious",
+    "oversized",
+    "wide open",
+];
 /// Adjectives of an elongated room.
-pub(crate) const LONG: &[&str] = &["long", "narrow", "elongated", "lengthy", "skinny", "slim", "extended", "stretched", "lengthened"];
+pub(crate) const LONG: &[&str] = &[
+    "long",
+    "narrow",
+    "elongated",
+    "lengthy",
+    "skinny",
+    "slim",
+    "extended",
+    "stretched",
+    "lengthened",
+    "long thin",
+    "tunnel-like",
+];
 
 /// Ordinals of doors and rooms counted along the walk.
 pub(crate) const ORDINALS: &[&str] = &["first", "second", "third", "fourth"];
@@ -89,15 +135,47 @@ pub(crate) const ORDINALS: &[&str] = &["first", "second", "third", "fourth"];
 pub(crate) const LAST: &[&str] = &["last", "final", "farthest"];
 /// Number words for distances.
 pub(crate) const NUMBERS: &[&str] = &[
-    "zero", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten", "eleven", "twelve",
-    "thirteen", "fourteen", "fifteen", "sixteen", "seventeen", "eighteen", "nineteen", "twenty",
+    "zero",
+    "one",
+    "two",
+    "three",
+    "four",
+    "five",
+    "six",
+    "seven",
+    "eight",
+    "nine",
+    "ten",
+    "eleven",
+    "twelve",
+    "thirteen",
+    "fourteen",
+    "fifteen",
+    "sixteen",
+    "seventeen",
+    "eighteen",
+    "nineteen",
+    "twenty",
 ];
 /// Sides.
 pub(crate) const SIDES: &[&str] = &["left", "right"];
 
 /// Distances shorter than two metres.
-pub(crate) const FEW_STEPS: &[&str] =
-    &["a few steps", "a couple of steps", "a short distance", "a little way", "a step or two", "a few paces", "just a bit", "a tiny bit", "barely a metre", "a tad", "one or two steps", "a pace or two", "very little"];
+pub(crate) const FEW_STEPS: &[&str] = &[
+    "a few steps",
+    "a couple of steps",
+    "a short distance",
+    "a little way",
+    "a step or two",
+    "a few paces",
+    "just a bit",
+    "a tiny bit",
+    "barely a metre",
+    "a tad",
+    "one or two steps",
+    "a pace or two",
+    "very little",
+];
 /// Distance templates with a number: `{n}` is a number word.
 pub(crate) const METRES: &[&str] = &[
     "about {n} metres",
@@ -152,6 +230,24 @@ pub(crate) const MOVE: &[&str] = &[
     "scoot",
     "ramble",
     "glide",
+    "weave",
+    "work your way",
+    "wind your way",
+    "thread your way",
+    "find your way",
+    "edge your way",
+    "inch",
+    "shuffle",
+    "plod",
+    "lope",
+    "pad",
+    "breeze",
+    "zip",
+    "nip",
+    "dart",
+    "hop",
+    "cross over",
+    "cruise",
 ];
 /// Movement without a goal.
 pub(crate) const FORWARD: &[&str] = &[
@@ -188,6 +284,14 @@ pub(crate) const FORWARD: &[&str] = &[
     "proceed straight",
     "follow the path ahead",
     "keep walking straight",
+    "go on straight",
+    "proceed onward",
+    "keep to your course",
+    "head onwards",
+    "march on",
+    "push forward",
+    "continue forwards",
+    "walk forwards",
 ];
 /// Movement with a distance `{d}`.
 pub(crate) const FORWARD_DISTANCE: &[&str] = &[
@@ -222,6 +326,13 @@ pub(crate) const TURN: &[&str] = &[
     "take a sharp {s}",
     "do a {s} turn",
     "turn hard {s}",
+    "make a quick {s}",
+    "take a quick {s}",
+    "cut {s}",
+    "swerve {s}",
+    "wheel {s}",
+    "steer {s}",
+    "twist {s}",
 ];
 /// Slight turns to a side `{s}`.
 pub(crate) const SLIGHT: &[&str] = &[
@@ -242,6 +353,13 @@ pub(crate) const SLIGHT: &[&str] = &[
     "go slightly {s}",
     "turn gently {s}",
     "follow the curve {s}",
+    "shift {s}",
+    "tilt {s}",
+    "nudge {s}",
+    "sidle {s}",
+    "move over to the {s}",
+    "stay {s}",
+    "hug the {s}",
 ];
 /// Turning around.
 pub(crate) const AROUND: &[&str] = &[
@@ -259,6 +377,12 @@ pub(crate) const AROUND: &[&str] = &[
     "do an about turn",
     "rotate all the way around",
     "swing around",
+    "pivot around",
+    "wheel around",
+    "about-turn",
+    "do a full turn",
+    "face the other way",
+    "turn to face behind you",
 ];
 /// Turns at a landmark: `{t}` a turn clause, `{o}` the landmark.
 pub(crate) const TURN_AT: &[&str] = &[
@@ -268,7 +392,6 @@ pub(crate) const TURN_AT: &[&str] = &[
     "{t} once you get to {o}",
     "{t} as you come to {o}",
     "{t} just before {o}",
-    "{t} right at {o}",
     "{t} beside {o}",
     "{t} as soon as you pass {o}",
     "{t} right after {o}",
@@ -396,7 +519,6 @@ pub(crate) const THROUGH_DOOR: &[&str] = &[
     "walk out via {x}",
     "leave by {x}",
     "exit via {x}",
-    "go through {x} in front of you",
 ];
 /// Going through a door phrase `{x}` into a room `{r}`.
 pub(crate) const THROUGH_DOOR_INTO: &[&str] = &[
@@ -431,7 +553,8 @@ pub(crate) const DOOR_AHEAD: &[&str] = &[
     "the doorway facing you",
 ];
 /// A door without position.
-pub(crate) const DOOR_PLAIN: &[&str] = &["the door", "the doorway", "the open doorway", "the next door", "the nearest door"];
+pub(crate) const DOOR_PLAIN: &[&str] =
+    &["the door", "the doorway", "the open doorway", "the next door", "the nearest door"];
 /// Passing an object `{o}` on a side `{s}`.
 pub(crate) const PASS_SIDE: &[&str] = &[
     "{m} past {o} on your {s}",
@@ -445,6 +568,8 @@ pub(crate) const PASS_SIDE: &[&str] = &[
     "{m} on, passing {o} on the {s}",
     "{m} while keeping {o} to your {s}",
     "brush past {o} on your {s}",
+    "{m} past {o} on your {s}-hand side",
+    "go by {o} on the {s}-hand side",
 ];
 /// Passing an object `{o}`.
 pub(crate) const PASS: &[&str] = &[
@@ -485,6 +610,13 @@ pub(crate) const PASS_SEE: &[&str] = &[
     "on your {s} you will see {a}",
     "to your {s} there will be {a}",
     "you will walk by {a} on the {s}",
+    "you will spot {a} on your {s}",
+    "{a} is on your {s}",
+    "look to your {s} and you will see {a}",
+    "glance {s} and you will notice {a}",
+    "there should be {a} on your {s}",
+    "you will catch sight of {a} on your {s}",
+    "on your {s}-hand side is {a}",
 ];
 /// Passing a room `{r}` on a side `{s}` without entering it.
 pub(crate) const PASS_ROOM: &[&str] = &[
@@ -502,6 +634,12 @@ pub(crate) const PASS_ROOM: &[&str] = &[
     "continue past {r}, leaving it on your {s}",
     "leave {r} on your {s}",
     "do not turn into {r}",
+    "bypass {r} on your {s}",
+    "walk on past {r}",
+    "avoid {r} on your {s}",
+    "stay out of {r}",
+    "pass by {r} without going in",
+    "leave {r} to your {s}",
 ];
 /// Door phrases naming the room `{r}` behind them (objects + rooms).
 pub(crate) const PASS_ROOM_DOOR: &[&str] =
@@ -522,14 +660,18 @@ pub(crate) const NEAR: &[&str] = &[
     "within reach of",
     "at",
     "adjacent to",
-    "nearby",
     "near to",
     "right beside",
     "immediately next to",
     "just beside",
     "within a step of",
     "up close to",
-    "close by",
+    "in the vicinity of",
+    "in close proximity to",
+    "right up by",
+    "close beside",
+    "very near",
+    "just in front of",
 ];
 /// Stopping verbs.
 pub(crate) const STOP: &[&str] = &[
@@ -564,6 +706,19 @@ pub(crate) const STOP: &[&str] = &[
     "finish up",
     "wait for further instructions",
     "stop and stay",
+    "pull up",
+    "come to a standstill",
+    "stop short",
+    "hold up",
+    "draw to a halt",
+    "finish your walk",
+    "conclude your walk",
+    "stop completely",
+    "remain still",
+    "wait quietly",
+    "stay still",
+    "rest a moment",
+    "stop dead",
 ];
 /// Stopping by an object `{o}` in a room `{r}`; `{p}` a nearness preposition, `{st}` a stop verb.
 pub(crate) const GOAL_ROOM_OBJECT: &[&str] = &[
@@ -581,6 +736,8 @@ pub(crate) const GOAL_ROOM_OBJECT: &[&str] = &[
     "once you reach {r}, {st} {p} {o}",
     "{st} {p} {o} inside {r}",
     "the final spot is {p} {o} in {r}",
+    "your journey ends {p} {o} in {r}",
+    "the trip ends in {r}, {p} {o}",
 ];
 /// Stopping in a room `{r}`.
 pub(crate) const GOAL_ROOM: &[&str] = &[
@@ -603,6 +760,11 @@ pub(crate) const GOAL_ROOM: &[&str] = &[
     "{st} upon reaching {r}",
     "{st} when you get into {r}",
     "you will find the goal in {r}",
+    "your journey ends in {r}",
+    "the trip ends in {r}",
+    "{st} in {r}; that is the goal",
+    "{st} once you step inside {r}",
+    "the final destination is {r}",
 ];
 /// Stopping by an object `{o}`.
 pub(crate) const GOAL_OBJECT: &[&str] = &[
@@ -627,13 +789,26 @@ pub(crate) const GOAL_OBJECT: &[&str] = &[
     "end up {p} {o}",
     "the place to {st} is {p} {o}",
     "wait {p} {o} until told otherwise",
+    "your journey ends {p} {o}",
+    "this is where you stop, {p} {o}",
+    "{st} {p} {o} and you are done",
+    "{st} {p} {o} and wait for further instructions",
 ];
 /// Stopping between two objects `{o}` and `{o2}`.
 pub(crate) const GOAL_BETWEEN: &[&str] =
     &["{st} between {o} and {o2}", "{st} in the space between {o} and {o2}", "{st} halfway between {o} and {o2}"];
 /// Stopping with nothing to name.
-pub(crate) const GOAL_PLAIN: &[&str] =
-    &["stop there", "wait there", "stop right there", "halt there", "stand there and wait", "stop and wait", "stop right here", "that is where you stop", "stop at that point"];
+pub(crate) const GOAL_PLAIN: &[&str] = &[
+    "stop there",
+    "wait there",
+    "stop right there",
+    "halt there",
+    "stand there and wait",
+    "stop and wait",
+    "stop right here",
+    "that is where you stop",
+    "stop at that point",
+];
 
 /// Openings of an instruction.
 pub(crate) const OPENERS: &[&str] = &[
@@ -667,6 +842,16 @@ pub(crate) const OPENERS: &[&str] = &[
     "if you do not mind,",
     "so then,",
     "okay then,",
+    "good morning,",
+    "good afternoon,",
+    "greetings,",
+    "listen,",
+    "here goes,",
+    "to get there,",
+    "for this task,",
+    "your task:",
+    "directions:",
+    "instructions:",
 ];
 /// Politeness before an imperative.
 pub(crate) const POLITE: &[&str] = &["please", "kindly", "please just", "please go ahead and", "now please"];
@@ -703,6 +888,21 @@ pub(crate) const CLOSERS: &[&str] = &[
     "wait for me there.",
     "enjoy.",
     "that is all.",
+    "congratulations.",
+    "awesome.",
+    "brilliant.",
+    "fantastic.",
+    "superb.",
+    "wonderful.",
+    "terrific.",
+    "you have made it.",
+    "there you are.",
+    "mission complete.",
+    "end of instructions.",
+    "see you there.",
+    "that is the spot.",
+    "you have found it.",
+    "you are at the destination.",
 ];
 /// Connectives opening a following sentence.
 pub(crate) const NEXT: &[&str] = &[
@@ -728,13 +928,39 @@ pub(crate) const NEXT: &[&str] = &[
     "soon after,",
     "shortly after,",
     "right after,",
+    "moving on,",
+    "continuing on,",
+    "proceeding,",
+    "beyond that,",
+    "past that point,",
+    "further on,",
+    "later,",
+    "in turn,",
+    "immediately after,",
+    "straight after,",
+    "once done,",
+    "a moment later,",
 ];
 /// Connectives in the middle of a sentence between two imperatives.
 pub(crate) const AND: &[&str] = &["and", "and then", ", then", ", and", "and immediately", ", and then", "before you"];
 /// Subordinating leads: "once you {clause}, {clause}".
 pub(crate) const ONCE: &[&str] = &["once you", "when you", "after you", "as soon as you", "as you", "right after you"];
 /// The last sentence's lead.
-pub(crate) const FINALLY: &[&str] = &["finally,", "lastly,", "at last,", "in the end,", "to finish,", "eventually", "to wrap up,", "ultimately,", "at the very end,", "for the last part,", "as a last step,", "last of all,", "in closing,"];
+pub(crate) const FINALLY: &[&str] = &[
+    "finally,",
+    "lastly,",
+    "at last,",
+    "in the end,",
+    "to finish,",
+    "eventually",
+    "to wrap up,",
+    "ultimately,",
+    "at the very end,",
+    "for the last part,",
+    "as a last step,",
+    "last of all,",
+    "in closing,",
+];
 
 /// Adverbs a movement may take.
 pub(crate) const ADVERBS: &[&str] = &[
@@ -758,6 +984,30 @@ pub(crate) const ADVERBS: &[&str] = &[
     "without stopping",
     "for a moment",
     "for a bit",
+    "briefly",
+    "smoothly",
+    "easily",
+    "comfortably",
+    "naturally",
+    "patiently",
+    "deliberately",
+    "lightly",
+    "softly",
+    "silently",
+    "swiftly",
+    "rapidly",
+    "speedily",
+    "unhurriedly",
+    "with care",
+    "in a straight line",
+    "in one go",
+    "at an easy pace",
+    "at a gentle pace",
+    "at walking speed",
+    "without hesitation",
+    "as usual",
+    "step by step",
+    "straightaway",
 ];
 /// Remarks near the goal.
 pub(crate) const HINTS: &[&str] = &[
@@ -777,6 +1027,16 @@ pub(crate) const HINTS: &[&str] = &[
     "the goal is very close",
     "it should be easy to spot",
     "you are getting close",
+    "it is right there",
+    "you are steps away",
+    "it is straight in front",
+    "just a little more",
+    "keep your eyes open",
+    "look carefully",
+    "you are approaching the goal",
+    "stay focused",
+    "the goal is within reach",
+    "it is only steps away",
 ];
 /// A short path (under 7 m), said at the start.
 pub(crate) const SUMMARY_SHORT: &[&str] = &[
@@ -788,6 +1048,9 @@ pub(crate) const SUMMARY_SHORT: &[&str] = &[
     "the trip is brief",
     "it takes only seconds",
     "the goal is nearby",
+    "it is an easy route",
+    "the route is simple",
+    "this route is straightforward",
 ];
 /// A long path (over 11 m), said at the start.
 pub(crate) const SUMMARY_LONG: &[&str] = &[
@@ -813,6 +1076,9 @@ pub(crate) const SUMMARY_TURNS: &[&str] = &[
     "expect {n} turns",
     "the route has {n} turns",
     "you need to turn {n} times",
+    "the route winds a bit with {n} turns",
+    "it is a twisty route with {n} turns",
+    "the path zigzags with {n} turns",
 ];
 /// Where the walk starts, `{r}` the start room.
 pub(crate) const START_IN: &[&str] = &[
@@ -862,9 +1128,9 @@ pub(crate) const CAUTION: &[&str] = &[
     "look around as you go",
 ];
 /// Adjectives of a room with no furniture.
-pub(crate) const EMPTY: &[&str] = &["empty", "bare", "unfurnished", "vacant"];
+pub(crate) const EMPTY: &[&str] = &["empty", "bare", "unfurnished", "vacant", "deserted", "clear", "sparse", "barren"];
 /// Adjectives of a room without windows.
-pub(crate) const WINDOWLESS: &[&str] = &["windowless", "dim", "enclosed", "interior"];
+pub(crate) const WINDOWLESS: &[&str] = &["windowless", "dim", "enclosed", "interior", "dark", "gloomy", "shadowy"];
 
 /// Turn angles that may be said in degrees, with their words.
 pub(crate) const DEGREES: &[(f64, &str)] = &[
@@ -886,7 +1152,8 @@ pub(crate) const TURN_DEGREES: &[&str] = &[
     "pivot approximately {n} degrees to the {s}",
 ];
 /// Distance templates with digits (`{n}` a number in digits).
-pub(crate) const METRES_DIGITS: &[&str] = &["about {n} metres", "roughly {n} m", "around {n} meters", "{n} steps", "about {n} feet"];
+pub(crate) const METRES_DIGITS: &[&str] =
+    &["about {n} metres", "roughly {n} m", "around {n} meters", "{n} steps", "about {n} feet"];
 /// The digits a distance may take.
 pub(crate) const DIGITS: &[&str] = &[
     "0", "1", "2", "3", "4", "5", "6", "7", "8", "9", "10", "11", "12", "13", "14", "15", "16", "17", "18", "19", "20",

@@ -89,7 +89,8 @@ impl<'a> InstructionWriter<'a> {
             Style::Mixed | Style::Brief => (true, true),
         };
         let detail = draw_detail(rng);
-        let mut realiser = Realiser { rng, rooms, things, detail, skim: style == Style::Mixed };
+        let mut realiser =
+            Realiser { rng, rooms, things, detail, skim: style == Style::Mixed, owed: 0, said: 0, pending: 0.0 };
         if style == Style::Brief { realiser.brief(&events) } else { Some(realiser.instruction(&events)) }
     }
 
@@ -133,7 +134,8 @@ impl<'a> InstructionWriter<'a> {
         let word = if rng.random_bool(0.5) { obj.name.as_str() } else { pick(rng, words) };
         let detail = draw_detail(rng);
         let template = pick(rng, lexicon::REVERIE_GOAL);
-        let mut realiser = Realiser { rng, rooms: true, things: true, detail, skim: false };
+        let mut realiser =
+            Realiser { rng, rooms: true, things: true, detail, skim: false, owed: 0, said: 0, pending: 0.0 };
         let room = realiser.room_phrase(&room);
         let object = format!("the {word}");
         let it = if obj.name == "clothes" { "them" } else { "it" };
@@ -181,11 +183,8 @@ fn grammar_texts() -> Vec<String> {
 
 /// Every word the grammar can emit, lower-cased, sorted and without duplicates (punctuation excluded).
 pub fn vocabulary() -> Vec<String> {
-    let mut words: Vec<String> = grammar_texts()
-        .iter()
-        .flat_map(|t| basic_tokens(t))
-        .filter(|w| !w.chars().all(is_bert_punctuation))
-        .collect();
+    let mut words: Vec<String> =
+        grammar_texts().iter().flat_map(|t| basic_tokens(t)).filter(|w| !w.chars().all(is_bert_punctuation)).collect();
     words.sort();
     words.dedup();
     words
@@ -304,7 +303,10 @@ mod tests {
     fn fill_and_tokens() {
         assert_eq!(fill("turn {s} at {o}", &[("s", "left"), ("o", "the sofa")]), "turn left at the sofa");
         assert_eq!(fill("{unknown} stop", &[]), " stop");
-        assert_eq!(basic_tokens("Make a U-turn, then stop."), ["make", "a", "u", "-", "turn", ",", "then", "stop", "."]);
+        assert_eq!(
+            basic_tokens("Make a U-turn, then stop."),
+            ["make", "a", "u", "-", "turn", ",", "then", "stop", "."]
+        );
     }
 
     #[test]

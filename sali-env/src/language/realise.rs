@@ -11,6 +11,7 @@ use super::lexicon as lx;
 use super::{object_words, room_words};
 use crate::priors::{Placement, RoomType, object_kind};
 use crate::semantics::class_colour;
+use sali_eval::subsets::count_terms;
 
 /// Fill the `{slot}`s of `template` from `slots`; an unknown slot is left empty.
 pub(crate) fn fill(template: &str, slots: &[(&str, &str)]) -> String {
@@ -90,19 +91,43 @@ struct Clause {
     text: String,
     imperative: bool,
     lead: Option<String>,
+    /// A remark that makes a sentence of its own.
+    alone: bool,
+    /// Which clauses go first when an instruction is cut to length: 0 never (start, goal), 4 first (remarks).
+    rank: u8,
 }
 
 fn imperative(text: &str) -> bool {
     const NOT: &[&str] = &[
-        "you ", "there ", "your ", "the ", "this ", "do not", "at ", "when ", "once ", "upon ", "by ", "in ", "a ",
-        "an ", "after ", "on ", "as ", "inside", "having", "some ", "keep an eye", "look out",
+        "you ",
+        "there ",
+        "your ",
+        "the ",
+        "this ",
+        "do not",
+        "at ",
+        "when ",
+        "once ",
+        "upon ",
+        "by ",
+        "in ",
+        "a ",
+        "an ",
+        "after ",
+        "on ",
+        "as ",
+        "inside",
+        "having",
+        "some ",
+        "keep an eye",
+        "look out",
     ];
     !NOT.iter().any(|p| text.starts_with(p))
 }
 
 impl Clause {
     fn new(text: String) -> Self {
-        Self { imperative: imperative(&text), text, lead: None }
+        Self { imperative: imperative(&text), text, lead: None, alone: false, rank: 4 }
     }
 }
 
@@ -116,6 +141,11 @@ pub(crate) struct Realiser<'r> {
     pub detail: f64,
     /// Whether optional events may be left out (mixed instructions skip some, as people do).
     pub skim: bool,
+    /// Object mentions still owed to reach two (the objects-only style must name two), and those said so far.
+    pub owed: usize,
+    pub said: usize,
+    /// Metres walked since the last clause.
+    pub pending: f64,
 }
 
 impl Realiser<'_> {
@@ -165,7 +195,7 @@ impl Realiser<'_> {
             None => format!("the {word}"),
         };
         match &r.neighbour {
-            Some(n) if self.chance(self.detail * 0.35) => {
+            Some(n) if self.chance(self.detail * 0.2) => {
                 let other = format!("the {}", self.room_word(n));
                 fill(self.pick(lx::ROOM_NEXT_TO), &[("r", &base), ("r2", &other)])
             }
@@ -213,6 +243,16 @@ impl Realiser<'_> {
         } else {
             format!("a {phrase}")
         }
+    }
+
+    /// Whether to leave out an optional door or landmark (mixed style, or objects style once two are sure).
+    fn may_skip(&mut self, p: f64) -> bool {
+        let can = self.skim || (self.owed == 0 && !self.rooms);
+        let skip = can && self.chance(if self.skim { p } else { p * 0.7 });
+        if !skip {
+            self.said += 1;
+        }
+        skip
     }
 
     fn pronoun(o: &ObjRef) -> &'static str {
@@ -323,20 +363,20 @@ impl Realiser<'_> {
                     None => t,
                 }
             }
-            Event::Walk { metres } => {
-                if *metres < 1.5 || !self.chance(self.detail * 0.5) {
-                    return None;
-                }
-                let d = self.distance(*metres);
-                fill(self.pick(lx::FORWARD_DISTANCE), &[("m", &m), ("d", &d)])
-            }
+            Event::Walk { .. } => return None,
             Event::Turn { turn, angle, at } => {
-                if self.skim && self.chance(0.25) {
+                // People skip most slight bends and some turns; R2R instructions name two or three turns.
+                let keep = match turn {
+                    Turn::Slight(_) => 0.15 + 0.2 * self.detail,
+                    Turn::Around => 1.0,
+                    _ => 0.55 + 0.35 * self.detail - if self.skim { 0.2 } else { 0.0 },
+                };
+                if !self.chance(keep) {
                     return None;
                 }
                 let t = self.turn(*turn, *angle);
                 match at {
-                    Some(o) if self.things && self.chance(0.3 + 0.4 * self.detail) => {
+                    Some(o) if self.things && self.chance(0.2 + 0.4 * self.detail) => {
                         let o = self.object(o, true);
                         let table = if self.chance(0.3) { lx::TURN_AT_FRONT } else { lx::TURN_AT };
                         fill(self.pick(table), &[("t", &t), ("o", &o)])
@@ -346,7 +386,7 @@ impl Realiser<'_> {
             }
             Event::Door { place, into } => {
                 if self.things {
-                    if self.skim && self.chance(0.6) {
+                    if self.may_skip(0.6) {
                         return into.as_ref().filter(|_| self.rooms).map(|r| self.enter(r));
                     }
                     let x = self.door(*place);
@@ -381,7 +421,7 @@ impl Realiser<'_> {
             Event::Enter(r) if self.rooms => return Some(self.enter(r)),
             Event::Enter(_) if self.chance(0.4) => fill(self.pick(lx::ENTER_GENERIC), &[("m", &m)]),
             Event::PassRoom { room, side } if self.rooms => {
-                if !self.chance(0.25 + 0.5 * self.detail) {
+                if !self.chance(0.15 + 0.35 * self.detail) {
                     return None;
                 }
                 let r = self.room_phrase(room);
@@ -389,7 +429,7 @@ impl Realiser<'_> {
                 fill(self.pick(table), &[("m", &m), ("r", &r), ("s", side.word())])
             }
             Event::Pass { object, side } if self.things => {
-                if self.skim && self.chance(0.5) {
+                if self.may_skip(0.65) {
                     return None;
                 }
                 let it = Self::pronoun(object);
@@ -511,8 +551,39 @@ impl Realiser<'_> {
             if i + 1 == events.len() && self.chance(0.2 * self.detail) {
                 clauses.push(Clause::new(self.pick(lx::HINTS).to_owned()));
             }
-            if let Some(c) = self.clause(e) {
+            // The objects-only style must keep enough doors and landmarks that two objects are named.
+            if !self.rooms {
+                let later = events[i + 1..]
+                    .iter()
+                    .filter(|e| {
+                        matches!(e, Event::Door { .. } | Event::Pass { .. } | Event::Goal { object: Some(_), .. })
+                    })
+                    .count();
+                self.owed = 2usize.saturating_sub(later + self.said);
+            }
+            // Distances add up over unsaid turns; one is said only for a stretch nothing else described.
+            if let Event::Walk { metres } = e {
+                self.pending += metres;
+                continue;
+            }
+            if matches!(e, Event::Turn { .. } | Event::Goal { .. })
+                && self.pending >= 1.5
+                && self.chance(self.detail * 0.3)
+            {
+                let (m, d) = (self.mv(), self.distance(self.pending));
+                let text = fill(self.pick(lx::FORWARD_DISTANCE), &[("m", &m), ("d", &d)]);
+                clauses.push(Clause { rank: 3, ..Clause::new(text) });
+            }
+            if let Some(mut c) = self.clause(e) {
+                c.rank = match e {
+                    Event::Start { .. } | Event::Goal { .. } => 0,
+                    Event::Turn { turn: Turn::Slight(_), .. } => 3,
+                    Event::Door { .. } | Event::Enter(_) | Event::Turn { .. } => 1,
+                    Event::Pass { .. } => 2,
+                    _ => 3,
+                };
                 clauses.push(c);
+                self.pending = 0.0;
             }
             if i + 1 == events.len()
                 && self.chance(0.15 * self.detail)
@@ -520,18 +591,43 @@ impl Realiser<'_> {
             {
                 clauses.push(c);
             }
-            if i > 0 && i + 2 < events.len() && self.chance(0.06 * self.detail) {
+            if i > 0 && i + 2 < events.len() && self.chance(0.03 * self.detail) {
                 let table = if self.chance(0.5) { lx::ENCOURAGE } else { lx::CAUTION };
-                clauses.push(Clause { imperative: false, ..Clause::new(self.pick(table).to_owned()) });
+                clauses.push(Clause { imperative: false, alone: true, ..Clause::new(self.pick(table).to_owned()) });
             }
         }
+        self.trim(&mut clauses);
         self.join(clauses)
+    }
+
+    /// Cut an instruction towards a length drawn like R2R's (log-normal, median 24 words, p90 about 40): drop
+    /// remarks first, then slight turns and distances, landmarks, and at last doors, rooms and turns, never the start
+    /// or the goal, nor an object the objects-only style needs for its two.
+    fn trim(&mut self, clauses: &mut Vec<Clause>) {
+        let z = {
+            // Box-Muller from two uniforms.
+            let (u, v): (f64, f64) = (self.rng.random_range(1e-9..1.0), self.rng.random_range(0.0..1.0));
+            (-2.0 * u.ln()).sqrt() * (2.0 * std::f64::consts::PI * v).cos()
+        };
+        let target = TARGET_MEDIAN * (TARGET_SIGMA * z).exp();
+        let words = |cs: &[Clause]| cs.iter().map(|c| c.text.split_whitespace().count() as f64 + 0.6).sum::<f64>();
+        let objects = |cs: &[Clause]| cs.iter().map(|c| count_terms(&c.text).objects).sum::<usize>();
+        for rank in (1..=4).rev() {
+            while words(clauses) > target {
+                let candidates: Vec<usize> = (0..clauses.len())
+                    .filter(|&i| clauses[i].rank == rank)
+                    .filter(|&i| self.rooms || objects(clauses) - count_terms(&clauses[i].text).objects >= 2)
+                    .collect();
+                let Some(&i) = candidates.choose(self.rng) else { break };
+                clauses.remove(i);
+            }
+        }
     }
 
     fn pair(&mut self, a: &Clause, b: &Clause) -> String {
         match self.rng.random_range(0..10) {
-            0 | 1 if a.lead.is_some() => format!("{}, {}", a.lead.as_deref().unwrap_or(""), b.text),
-            2 | 3 if a.imperative => format!("{} {}, {}", self.pick(lx::ONCE), a.text, b.text),
+            0 | 1 if a.lead.is_some() && b.imperative => format!("{}, {}", a.lead.as_deref().unwrap_or(""), b.text),
+            2 | 3 if a.imperative && b.imperative => format!("{} {}, {}", self.pick(lx::ONCE), a.text, b.text),
             4 if b.imperative => format!("{} before you {}", a.text, b.text),
             _ => {
                 let and = self.pick(&lx::AND[..6]);
@@ -551,6 +647,12 @@ impl Realiser<'_> {
                 _ => 3,
             }
             .min(clauses.len() - i);
+            // A remark stands alone, and ends the group before it.
+            let size = match clauses[i..i + size].iter().position(|c| c.alone) {
+                Some(0) => 1,
+                Some(k) => k,
+                None => size,
+            };
             let group = &clauses[i..i + size];
             let text = match group {
                 [a] => a.text.clone(),
@@ -588,7 +690,13 @@ impl Realiser<'_> {
     }
 }
 
+/// Median of the drawn instruction lengths, words (R2R train: 24; a little above, as short paths cannot reach it).
+const TARGET_MEDIAN: f64 = 30.0;
+/// Log-normal spread of the drawn lengths (R2R train: p90/p50 = 40/24).
+const TARGET_SIGMA: f64 = 0.42;
+
 /// Draw how wordy one instruction is.
 pub(crate) fn draw_detail(rng: &mut impl Rng) -> f64 {
-    rng.random_range(0.1..1.0)
+    // Most instructions are plain, a few elaborate (R2R's lengths are skewed to the right).
+    0.1 + 0.9 * rng.random_range(0.0f64..1.0).powf(1.5)
 }
