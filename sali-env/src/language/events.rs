@@ -390,7 +390,9 @@ impl<'a> Analyst<'a> {
         }
         events.push(Event::Walk { metres: walked });
         let goal = pos[n - 1];
-        let near_goal = self.objects_near(goal, stops[n - 1].room, self.config.stop_radius);
+        // The goal's room (a doorway goal belongs to the room before it), so "the oven in the kitchen" holds.
+        let goal_room = room_of(n - 1);
+        let near_goal = self.objects_near(goal, goal_room, self.config.stop_radius);
         let object = near_goal.first().map(|(_, o)| *o);
         // "Between" only when the goal lies between the two (they are on opposite sides of it).
         let between = object.and_then(|first| {
@@ -401,7 +403,7 @@ impl<'a> Analyst<'a> {
             })
         });
         events.push(Event::Goal {
-            room: room_of(n - 1).and_then(rref),
+            room: goal_room.and_then(rref),
             object: object.map(Self::obj_ref),
             between: between.map(Self::obj_ref),
         });

@@ -292,6 +292,14 @@ pub(crate) const FORWARD: &[&str] = &[
     "push forward",
     "continue forwards",
     "walk forwards",
+    "go ahead",
+    "move onward",
+    "keep advancing",
+    "progress forward",
+    "travel forward",
+    "keep on going",
+    "continue moving",
+    "stay the course",
 ];
 /// Movement with a distance `{d}`.
 pub(crate) const FORWARD_DISTANCE: &[&str] = &[
@@ -333,6 +341,12 @@ pub(crate) const TURN: &[&str] = &[
     "wheel {s}",
     "steer {s}",
     "twist {s}",
+    "spin to the {s}",
+    "angle hard {s}",
+    "turn off to the {s}",
+    "peel off {s}",
+    "break {s}",
+    "cut across to the {s}",
 ];
 /// Slight turns to a side `{s}`.
 pub(crate) const SLIGHT: &[&str] = &[
@@ -421,6 +435,12 @@ pub(crate) const EXIT: &[&str] = &[
     "vacate {r}",
     "quit {r}",
     "withdraw from {r}",
+    "clear out of {r}",
+    "escape {r}",
+    "abandon {r}",
+    "emerge from {r}",
+    "pull out of {r}",
+    "back out of {r}",
 ];
 /// Crossing the start room `{r}` without leaving it.
 pub(crate) const ACROSS: &[&str] = &[
@@ -438,6 +458,12 @@ pub(crate) const ACROSS: &[&str] = &[
     "{m} straight through {r}",
     "make your way across {r}",
     "{m} past the middle of {r}",
+    "{m} the width of {r}",
+    "{m} diagonally across {r}",
+    "{m} over to the far side of {r}",
+    "{m} deeper into {r}",
+    "head across {r}",
+    "wander through {r}",
 ];
 /// Entering a room `{r}`.
 pub(crate) const ENTER: &[&str] = &[
@@ -467,6 +493,14 @@ pub(crate) const ENTER: &[&str] = &[
     "proceed into {r}",
     "emerge into {r}",
     "arrive in {r}",
+    "slip inside {r}",
+    "nip into {r}",
+    "push on into {r}",
+    "wander inside {r}",
+    "walk straight into {r}",
+    "move inside {r}",
+    "head directly into {r}",
+    "stride into {r}",
 ];
 /// Entering a room `{r}`, said as what will happen (not an imperative).
 pub(crate) const ENTER_STATE: &[&str] = &[
@@ -483,6 +517,11 @@ pub(crate) const ENTER_STATE: &[&str] = &[
     "this takes you to {r}",
     "that will bring you to {r}",
     "soon you will be in {r}",
+    "you will emerge into {r}",
+    "you will step into {r}",
+    "you will be standing in {r}",
+    "this opens into {r}",
+    "you arrive in {r}",
 ];
 /// Entering a room `{r}` as a subordinate lead ("after entering the kitchen, ...").
 pub(crate) const ENTER_LEAD: &[&str] = &[
@@ -495,6 +534,11 @@ pub(crate) const ENTER_LEAD: &[&str] = &[
     "as soon as you enter {r}",
     "having entered {r}",
     "inside {r}",
+    "the moment you enter {r}",
+    "once you have stepped into {r}",
+    "upon arrival in {r}",
+    "after walking into {r}",
+    "on arriving in {r}",
 ];
 /// Walking until a room `{r}`.
 pub(crate) const UNTIL_ROOM: &[&str] = &[
@@ -719,6 +763,16 @@ pub(crate) const STOP: &[&str] = &[
     "stay still",
     "rest a moment",
     "stop dead",
+    "hover",
+    "pause briefly",
+    "wait calmly",
+    "stand quietly",
+    "idle",
+    "loiter",
+    "stop there and wait",
+    "remain stationary",
+    "stay motionless",
+    "stand waiting",
 ];
 /// Stopping by an object `{o}` in a room `{r}`; `{p}` a nearness preposition, `{st}` a stop verb.
 pub(crate) const GOAL_ROOM_OBJECT: &[&str] = &[
@@ -940,6 +994,10 @@ pub(crate) const NEXT: &[&str] = &[
     "straight after,",
     "once done,",
     "a moment later,",
+    "subsequently then,",
+    "thereupon,",
+    "presently,",
+    "meanwhile,",
 ];
 /// Connectives in the middle of a sentence between two imperatives.
 pub(crate) const AND: &[&str] = &["and", "and then", ", then", ", and", "and immediately", ", and then", "before you"];
