@@ -3,8 +3,8 @@
 //! Matterport3D images are licensed, so `sali-env` builds its own houses in the official formats: seeded floor plans
 //! of typed rooms furnished by room-type priors ([`house`], [`priors`]), navigation graphs written as Matterport
 //! connectivity ([`navgraph`]), ray-cast panoramas and the 36 DUET views with RGB, depth, mpcat40 semantics and
-//! instance ids ([`render`]), R2R / REVERIE episodes with generated instructions and `BBoxes.json` ([`episodes`], [`language`],
-//! [`bboxes`]), and the dataset writer ([`world`]). The [`simulator`] runs episodes over any scan graph (procedural
+//! instance ids ([`render`]), R2R / REVERIE episodes with generated instructions and `BBoxes.json` ([`episodes`],
+//! [`language`], [`bboxes`]), and the dataset writer ([`world`]). The [`simulator`] runs episodes over any scan graph (procedural
 //! or real) with observations from the renderer or from panoramas on disk ([`observe`]). It trains nothing and
 //! scores nothing: metrics live in `sali-eval`, whose types it reads and writes.
 //!
