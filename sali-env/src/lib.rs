@@ -4,7 +4,7 @@
 //! of typed rooms furnished by room-type priors ([`house`], [`priors`]), navigation graphs written as Matterport
 //! connectivity ([`navgraph`]), ray-cast panoramas and the 36 DUET views with RGB, depth, mpcat40 semantics and
 //! instance ids ([`render`]), R2R / REVERIE episodes with generated instructions and `BBoxes.json` ([`episodes`],
-//! [`bboxes`]), and the dataset writer ([`world`]). The [`simulator`] runs episodes over any scan graph (procedural
+//! [`language`], [`bboxes`]), and the dataset writer ([`world`]). The [`simulator`] runs episodes over any scan graph (procedural
 //! or real) with observations from the renderer or from panoramas on disk ([`observe`]). It trains nothing and
 //! scores nothing: metrics live in `sali-eval`, whose types it reads and writes.
 //!
@@ -28,6 +28,7 @@ pub mod error;
 mod floorplan;
 mod furnish;
 pub mod house;
+pub mod language;
 pub mod navgraph;
 pub mod observe;
 pub mod plan_stats;
