@@ -201,7 +201,7 @@ fn floor_plan(rng: &mut ChaCha8Rng, n: usize, config: &HouseConfig) -> Plan {
     let mut rooms = vec![Rect::new([0.0, 0.0], [width, depth])];
     let mut corridors: Vec<Rect> = Vec::new();
     let min_side = config.min_room_side;
-    let wanted = if config.rooms_per_corridor == 0 { 0 } else { n / config.rooms_per_corridor };
+    let wanted = n.checked_div(config.rooms_per_corridor).unwrap_or(0);
     while corridors.len() < wanted && rooms.len() + corridors.len() + 2 <= n {
         // The largest room rectangle long enough for a corridor with rooms on both sides.
         let cw = cm(uniform(rng, config.corridor_width));

@@ -12,8 +12,23 @@ fn a_small_world_is_written_and_described() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().to_str().unwrap();
     let gen_args = [
-        "gen-world", "--out", out, "--preset", "small", "--seed", "3", "--train-houses", "1", "--val-unseen-houses", "1",
-        "--test-houses", "0", "--paths-per-house", "3", "--reverie-per-house", "1",
+        "gen-world",
+        "--out",
+        out,
+        "--preset",
+        "small",
+        "--seed",
+        "3",
+        "--train-houses",
+        "1",
+        "--val-unseen-houses",
+        "1",
+        "--test-houses",
+        "0",
+        "--paths-per-house",
+        "3",
+        "--reverie-per-house",
+        "1",
     ];
     let run = xtask(&gen_args);
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
@@ -37,7 +52,18 @@ fn impossible_worlds_exit_2_and_write_nothing() {
         &["--train-houses", "0", "--val-unseen-houses", "0", "--test-houses", "0"][..],
         &["--paths-per-house", "0"][..],
         &["--min-hops", "6", "--max-hops", "4"][..],
-        &["--train-houses", "1", "--val-unseen-houses", "0", "--test-houses", "0", "--min-hops", "30", "--max-hops", "35"][..],
+        &[
+            "--train-houses",
+            "1",
+            "--val-unseen-houses",
+            "0",
+            "--test-houses",
+            "0",
+            "--min-hops",
+            "30",
+            "--max-hops",
+            "35",
+        ][..],
     ] {
         let mut args = vec!["gen-world", "--out", out, "--preset", "small"];
         args.extend_from_slice(extra);
