@@ -69,6 +69,8 @@ pub struct DatasetStats {
     pub path_metres: f64,
     /// Mean words per instruction.
     pub instruction_words: f64,
+    /// Standard deviation of words per instruction.
+    pub instruction_words_sd: f64,
     /// Distinct lower-cased words in all instructions.
     pub vocabulary: usize,
     /// Mean distinct object names visible within 3 m of a viewpoint (REVERIE `BBoxes.json`).
@@ -128,6 +130,7 @@ impl DatasetStats {
         let mut vocabulary = HashSet::new();
         let (mut n_words, mut n_instr, mut vps, mut metres, mut subsets) = (0usize, 0usize, 0usize, 0.0, [0usize; 3]);
         let (mut room_terms, mut path_rooms, mut paths_in_houses) = (0usize, 0usize, 0usize);
+        let mut squared_words = 0.0f64;
         for file in &paths.r2r {
             let bytes = read_file(file)?;
             let episodes: Vec<R2rEpisode> = serde_json::from_slice(&bytes).map_err(|e| EnvError::json(file, &e))?;
@@ -156,10 +159,12 @@ impl DatasetStats {
                 }
                 for text in &ep.instructions {
                     n_instr += 1;
+                    let before = n_words;
                     for w in words(text) {
                         n_words += 1;
                         vocabulary.insert(w);
                     }
+                    squared_words += ((n_words - before) as f64).powi(2);
                     room_terms += sali_eval::subsets::count_terms(text).rooms;
                     for subset in sali_eval::subsets::classify(text) {
                         subsets[sali_eval::subsets::Subset::ALL.iter().position(|&x| x == subset).unwrap_or(0)] += 1;
@@ -170,6 +175,8 @@ impl DatasetStats {
         s.path_viewpoints = vps as f64 / s.paths.max(1) as f64;
         s.path_metres = metres / s.paths.max(1) as f64;
         s.instruction_words = n_words as f64 / n_instr.max(1) as f64;
+        s.instruction_words_sd =
+            (squared_words / n_instr.max(1) as f64 - s.instruction_words * s.instruction_words).max(0.0).sqrt();
         s.vocabulary = vocabulary.len();
         s.subsets = subsets.map(|c| c as f64 / n_instr.max(1) as f64);
         s.room_terms_per_instruction = room_terms as f64 / n_instr.max(1) as f64;
@@ -225,7 +232,10 @@ pub fn markdown_table(ours: Option<&DatasetStats>, real: Option<&DatasetStats>) 
         ("R2R paths (train+val)", Box::new(|s| s.paths.to_string())),
         ("viewpoints per path", Box::new(|s| format!("{:.2}", s.path_viewpoints))),
         ("path length (m)", Box::new(|s| format!("{:.2}", s.path_metres))),
-        ("words per instruction", Box::new(|s| format!("{:.1}", s.instruction_words))),
+        (
+            "words per instruction (mean ± sd)",
+            Box::new(|s| format!("{:.1} ± {:.1}", s.instruction_words, s.instruction_words_sd)),
+        ),
         ("vocabulary size", Box::new(|s| s.vocabulary.to_string())),
         (
             "S1 / S2 / S3 share (%)",

@@ -92,10 +92,7 @@ fn every_emitted_word_is_in_the_vocabulary() {
 fn committed_vocab_txt_is_current() {
     let path = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../fixtures/vocab.txt"));
     let committed = std::fs::read_to_string(path).unwrap_or_default();
-    assert!(
-        committed == vocab_txt(),
-        "fixtures/vocab.txt is stale: cargo run -p sali-env --example gen_vocab -- fixtures/vocab.txt"
-    );
+    assert!(committed == vocab_txt(), "fixtures/vocab.txt is stale: regenerate it with `cargo xtask gen-vocab`");
     let lines: Vec<&str> = committed.lines().collect();
     assert_eq!(lines[..5], ["[PAD]", "[UNK]", "[CLS]", "[SEP]", "[MASK]"]);
     assert_eq!(lines.iter().collect::<BTreeSet<_>>().len(), lines.len(), "duplicate tokens");

@@ -7,6 +7,7 @@ mod check_parity;
 mod closed_loop;
 mod convert_duet;
 mod eval;
+mod gen_vocab;
 mod gen_world;
 mod reproject;
 mod world_stats;
@@ -31,6 +32,8 @@ enum Task {
     Bench(BenchTask),
     /// Generate the procedural Matterport-format world (connectivity, R2R, REVERIE, BBoxes, houses).
     GenWorld(gen_world::GenWorldArgs),
+    /// Write the WordPiece vocabulary of the instruction grammar (`fixtures/vocab.txt`).
+    GenVocab(gen_vocab::GenVocabArgs),
     /// Statistics of a world (or of real Matterport/R2R data) as a markdown table.
     WorldStats(world_stats::WorldStatsArgs),
     /// Reproject a panorama (RGB, depth, semantics PNGs) from one pose into another and write the guidance images.
@@ -60,6 +63,7 @@ fn main() -> std::process::ExitCode {
         Task::Eval(args) => eval::run(&args),
         Task::Bench(BenchTask::Eval(args)) => bench_eval::run(&args),
         Task::GenWorld(args) => gen_world::run(&args),
+        Task::GenVocab(args) => gen_vocab::run(&args),
         Task::WorldStats(args) => world_stats::run(&args),
         Task::Reproject(args) => reproject::run(args),
         Task::ConvertDuet(args) => convert_duet::run(args),

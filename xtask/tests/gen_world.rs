@@ -76,3 +76,22 @@ fn impossible_worlds_exit_2_and_write_nothing() {
     let bad_preset = xtask(&["gen-world", "--out", out, "--preset", "huge"]);
     assert_eq!(bad_preset.status.code(), Some(2));
 }
+
+#[test]
+fn the_committed_vocabulary_tokenizes_every_fixture_instruction() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let tokenizer = sali_policy::tokenizer::BertTokenizer::from_vocab_file(&root.join("fixtures/vocab.txt"), 512)
+        .expect("fixtures/vocab.txt");
+    let mut checked = 0;
+    for split in ["train", "val_seen", "val_unseen", "test"] {
+        let file = root.join(format!("fixtures/world/r2r/R2R_{split}.json"));
+        let episodes: Vec<sali_eval::R2rEpisode> =
+            serde_json::from_slice(&std::fs::read(&file).expect("fixture file")).expect("R2R json");
+        for text in episodes.iter().flat_map(|e| &e.instructions) {
+            let tokens = tokenizer.tokens(text).expect("tokenize");
+            assert!(!tokens.iter().any(|t| t == "[UNK]"), "unknown word in {text:?}: {tokens:?}");
+            checked += 1;
+        }
+    }
+    assert!(checked > 100, "{checked} instructions");
+}
