@@ -5,9 +5,11 @@ use std::collections::BTreeMap;
 
 use sali_eval::BBoxObject;
 
+use rayon::prelude::*;
+
 use crate::error::Result;
-use crate::house::House;
-use crate::render::{NUM_VIEWS, Scene, ViewConfig};
+use crate::house::{House, Object, Shape};
+use crate::render::{NUM_VIEWS, Scene, ViewCamera, ViewConfig, view_angles};
 
 /// How visibility is computed.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -33,34 +35,117 @@ impl Default for BBoxConfig {
     }
 }
 
+/// Points nearer the camera plane than this (metres along the view direction) are left out of a shape's projection;
+/// a ray of a view meets them only within ~1.5 µm of the camera, below f32 resolution at house coordinates.
+const NEAR_PLANE: f64 = 1e-6;
+
+/// Corners of a shape's bounding box relative to the camera.
+fn corners(shape: &Shape, camera: [f64; 3]) -> [[f64; 3]; 8] {
+    let (min, max) = match *shape {
+        Shape::Box { min, max } => (min, max),
+        Shape::Cylinder { center, radius, z } => {
+            ([center[0] - radius, center[1] - radius, z[0]], [center[0] + radius, center[1] + radius, z[1]])
+        }
+    };
+    std::array::from_fn(|k| {
+        let c = [
+            if k & 1 == 0 { min[0] } else { max[0] },
+            if k & 2 == 0 { min[1] } else { max[1] },
+            if k & 4 == 0 { min[2] } else { max[2] },
+        ];
+        [c[0] - camera[0], c[1] - camera[1], c[2] - camera[2]]
+    })
+}
+
+/// The pixel window `[x0, y0, x1, y1)` holding every pixel of `camera` whose ray can meet the box with these corners
+/// (empty when none can), with a pixel of margin for rounding. The part of a convex box in front of the camera
+/// projects into the convex hull of the projections of its corners in front and of its edges' crossings of the near
+/// plane.
+fn window(camera: &ViewCamera, corners: &[[f64; 3]; 8]) -> Option<[usize; 4]> {
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    let depth = corners.map(|c| c[0] * camera.forward[0] + c[1] * camera.forward[1] + c[2] * camera.forward[2]);
+    let mut add = |p: [f64; 3]| {
+        let (uv, _) = camera.project(p);
+        for k in 0..2 {
+            lo[k] = lo[k].min(uv[k]);
+            hi[k] = hi[k].max(uv[k]);
+        }
+    };
+    for (c, &z) in corners.iter().zip(&depth) {
+        if z >= NEAR_PLANE {
+            add(*c);
+        }
+    }
+    // Box edges join corners differing in one bit.
+    for a in 0..8 {
+        for bit in [1, 2, 4] {
+            let b = a | bit;
+            if b == a || (depth[a] >= NEAR_PLANE) == (depth[b] >= NEAR_PLANE) {
+                continue;
+            }
+            let s = (NEAR_PLANE - depth[a]) / (depth[b] - depth[a]);
+            add(std::array::from_fn(|k| corners[a][k] + s * (corners[b][k] - corners[a][k])));
+        }
+    }
+    if !(lo[0] <= hi[0] && lo[1] <= hi[1]) {
+        return None;
+    }
+    // Pixel k's ray passes through continuous coordinate k + ½.
+    let size = [camera.width as f64, camera.height as f64];
+    let first = |v: f64, k: usize| (v - 0.5 - 1.0).floor().clamp(0.0, size[k]) as usize;
+    let end = |v: f64, k: usize| ((v - 0.5).ceil() + 2.0).clamp(0.0, size[k]) as usize;
+    let w = [first(lo[0], 0), first(lo[1], 1), end(hi[0], 0), end(hi[1], 1)];
+    (w[0] < w[2] && w[1] < w[3]).then_some(w)
+}
+
 /// The objects visible from `camera_in_world`, keyed by instance id (as a string, like the released file).
+///
+/// Only instance ids matter here, so rays are traced only where a near object can appear (its projected bounding
+/// box, per view) and only as far as the farthest near object, without shading; the result equals that of counting
+/// instance ids in the full [`Scene::render_views`] frames.
 pub fn viewpoint_bboxes(
     scene: &Scene,
     house: &House,
     camera_in_world: [f64; 3],
     config: &BBoxConfig,
 ) -> Result<BTreeMap<String, BBoxObject>> {
-    let near: BTreeMap<u32, &str> = house
-        .objects
-        .iter()
-        .filter(|o| o.distance_to(camera_in_world) < config.max_distance)
-        .map(|o| (o.instance, o.name.as_str()))
-        .collect();
+    let near_objects: Vec<&Object> =
+        house.objects.iter().filter(|o| o.distance_to(camera_in_world) < config.max_distance).collect();
+    let near: BTreeMap<u32, &str> = near_objects.iter().map(|o| (o.instance, o.name.as_str())).collect();
     let mut out: BTreeMap<u32, BBoxObject> = BTreeMap::new();
     if near.is_empty() {
         return Ok(BTreeMap::new());
     }
-    let views = scene.render_views(camera_in_world, &config.view)?;
+    let shape_corners: Vec<[[f64; 3]; 8]> =
+        near_objects.iter().flat_map(|o| &o.shapes).map(|s| corners(s, camera_in_world)).collect();
+    // Every hit on a near object is within its farthest corner; the margin covers f32 rounding of the hit length.
+    let farthest =
+        shape_corners.iter().flatten().map(|c| (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt()).fold(0.0f64, f64::max);
+    let max_t = (farthest + 0.05) as f32;
+    let views: Vec<Option<Vec<u32>>> = (0..NUM_VIEWS)
+        .into_par_iter()
+        .map(|index| {
+            let (heading, elevation) = view_angles(index);
+            let camera = ViewCamera::new(heading, elevation, &config.view);
+            let union = shape_corners
+                .iter()
+                .filter_map(|c| window(&camera, c))
+                .reduce(|a, b| [a[0].min(b[0]), a[1].min(b[1]), a[2].max(b[2]), a[3].max(b[3])]);
+            union.map(|w| scene.view_instances(camera_in_world, heading, elevation, &config.view, w, max_t)).transpose()
+        })
+        .collect::<Result<_>>()?;
+    let width = config.view.width;
     let sx = config.frame[0] as f64 / config.view.width as f64;
     let sy = config.frame[1] as f64 / config.view.height as f64;
-    for (index, view) in views.iter().enumerate().take(NUM_VIEWS) {
+    for (index, view) in views.iter().enumerate() {
+        let Some(view) = view else { continue };
         // Pixel bounds and counts per instance in this view.
         let mut boxes: BTreeMap<u32, [usize; 5]> = BTreeMap::new();
-        for (k, &inst) in view.instance.iter().enumerate() {
+        for (k, &inst) in view.iter().enumerate() {
             if inst == 0 || !near.contains_key(&inst) {
                 continue;
             }
-            let (row, col) = (k / view.width, k % view.width);
+            let (row, col) = (k / width, k % width);
             let b = boxes.entry(inst).or_insert([col, row, col, row, 0]);
             b[0] = b[0].min(col);
             b[1] = b[1].min(row);

@@ -389,6 +389,23 @@ impl Scene {
 
     /// Cast one ray from `origin` along the unit vector `dir` (world frame).
     pub fn trace(&self, origin: [f32; 3], dir: [f32; 3]) -> Sample {
+        let (best_t, best, t_plane) = self.nearest(origin, dir, f32::INFINITY);
+        self.finish(origin, dir, best_t, best, t_plane)
+    }
+
+    /// The instance id [`Self::trace`] returns for this ray when its hit is nearer than `max_t`; otherwise 0 or an
+    /// instance whose hit lies at `max_t` or beyond. Skips shading and stops the grid walk at `max_t`.
+    pub fn trace_instance(&self, origin: [f32; 3], dir: [f32; 3], max_t: f32) -> u32 {
+        match self.nearest(origin, dir, max_t) {
+            (_, Some((p, _)), _) => self.prims[p].instance,
+            _ => 0,
+        }
+    }
+
+    /// The nearest solid hit along a ray before `max_t` (also before the floor/ceiling plane and `MAX_RANGE`):
+    /// (ray length, primitive and normal, ray length to the floor/ceiling plane). Every hit nearer than `max_t` is
+    /// found exactly as with `max_t = ∞` (same tests in the same order), so a shorter limit only drops far hits.
+    fn nearest(&self, origin: [f32; 3], dir: [f32; 3], max_t: f32) -> (f32, Option<(usize, [f32; 3])>, f32) {
         let inv = dir.map(|v| 1.0 / v);
         // Floor or ceiling, in closed form.
         let t_plane = if dir[2] < 0.0 {
@@ -398,7 +415,7 @@ impl Scene {
         } else {
             f32::INFINITY
         };
-        let t_limit = t_plane.min(MAX_RANGE);
+        let t_limit = t_plane.min(MAX_RANGE).min(max_t);
         let mut best_t = t_limit;
         let mut best: Option<(usize, [f32; 3])> = None;
 
@@ -446,8 +463,7 @@ impl Scene {
                 j += step_j;
             }
         }
-
-        self.finish(origin, dir, best_t, best, t_plane)
+        (best_t, best, t_plane)
     }
 
     /// Material and shading of the nearest hit (`best`: primitive and normal; else the floor or ceiling plane at
@@ -739,25 +755,38 @@ impl Scene {
         }
         let origin = to_f32_3(camera_in_world);
         let (w, h) = (config.width, config.height);
-        let forward = direction(heading, elevation);
-        let right = [heading.cos(), -heading.sin(), 0.0];
-        let up = [-heading.sin() * elevation.sin(), -heading.cos() * elevation.sin(), elevation.cos()];
-        let focal = (h as f64 / 2.0) / (config.vfov_degrees.to_radians() / 2.0).tan();
-        let rows: Vec<Vec<Sample>> = (0..h)
-            .into_par_iter()
-            .map(|y| {
-                let b = (y as f64 + 0.5 - h as f64 / 2.0) / focal;
-                (0..w)
-                    .map(|x| {
-                        let a = (x as f64 + 0.5 - w as f64 / 2.0) / focal;
-                        let d: [f64; 3] = std::array::from_fn(|k| forward[k] + a * right[k] - b * up[k]);
-                        let norm = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-                        self.trace(origin, to_f32_3(d.map(|c| c / norm)))
-                    })
-                    .collect()
-            })
-            .collect();
+        let camera = ViewCamera::new(heading, elevation, config);
+        let rows: Vec<Vec<Sample>> =
+            (0..h).into_par_iter().map(|y| (0..w).map(|x| self.trace(origin, camera.ray(x, y))).collect()).collect();
         Ok(Frame::from_samples(h, w, rows.into_iter().flatten().collect()))
+    }
+
+    /// The instance ids of [`Self::render_view`] inside the pixel window `[x0, y0, x1, y1)` for hits nearer than
+    /// `max_t`; 0 elsewhere (see [`Self::trace_instance`]). One thread: callers render many views in parallel.
+    pub fn view_instances(
+        &self,
+        camera_in_world: [f64; 3],
+        heading: f64,
+        elevation: f64,
+        config: &ViewConfig,
+        window: [usize; 4],
+        max_t: f32,
+    ) -> Result<Vec<u32>> {
+        check_view_config(config)?;
+        check_camera(camera_in_world)?;
+        if !(heading.is_finite() && elevation.is_finite()) {
+            return Err(EnvError::config(format!("view direction ({heading}, {elevation}) is not finite")));
+        }
+        let origin = to_f32_3(camera_in_world);
+        let (w, h) = (config.width, config.height);
+        let camera = ViewCamera::new(heading, elevation, config);
+        let mut out = vec![0; w * h];
+        for y in window[1]..window[3].min(h) {
+            for x in window[0]..window[2].min(w) {
+                out[y * w + x] = self.trace_instance(origin, camera.ray(x, y), max_t);
+            }
+        }
+        Ok(out)
     }
 
     /// Render the 36 discrete views, in index order.
@@ -768,6 +797,56 @@ impl Scene {
                 self.render_view(camera_in_world, heading, elevation, config)
             })
             .collect()
+    }
+}
+
+/// A pinhole camera of a discrete view: orthonormal basis and focal length in pixels.
+#[derive(Debug, Clone, Copy)]
+pub struct ViewCamera {
+    /// Viewing direction.
+    pub forward: [f64; 3],
+    /// Image x axis.
+    pub right: [f64; 3],
+    /// Image up axis (rows grow downwards).
+    pub up: [f64; 3],
+    /// Focal length, pixels.
+    pub focal: f64,
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+}
+
+impl ViewCamera {
+    /// The camera looking at (heading, elevation) with `config`'s size and field of view.
+    pub fn new(heading: f64, elevation: f64, config: &ViewConfig) -> Self {
+        let h = config.height;
+        Self {
+            forward: direction(heading, elevation),
+            right: [heading.cos(), -heading.sin(), 0.0],
+            up: [-heading.sin() * elevation.sin(), -heading.cos() * elevation.sin(), elevation.cos()],
+            focal: (h as f64 / 2.0) / (config.vfov_degrees.to_radians() / 2.0).tan(),
+            width: config.width,
+            height: h,
+        }
+    }
+
+    /// Unit direction (world frame) of the ray through the centre of pixel (column `x`, row `y`).
+    pub fn ray(&self, x: usize, y: usize) -> [f32; 3] {
+        let b = (y as f64 + 0.5 - self.height as f64 / 2.0) / self.focal;
+        let a = (x as f64 + 0.5 - self.width as f64 / 2.0) / self.focal;
+        let d: [f64; 3] = std::array::from_fn(|k| self.forward[k] + a * self.right[k] - b * self.up[k]);
+        let norm = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        to_f32_3(d.map(|c| c / norm))
+    }
+
+    /// Continuous pixel coordinates (column, row; pixel centres at `k + ½`) of a point given relative to the camera,
+    /// and its depth along `forward`.
+    pub fn project(&self, p: [f64; 3]) -> ([f64; 2], f64) {
+        let dot = |v: [f64; 3]| p[0] * v[0] + p[1] * v[1] + p[2] * v[2];
+        let z = dot(self.forward);
+        let (a, b) = (dot(self.right) / z, -dot(self.up) / z);
+        ([a * self.focal + self.width as f64 / 2.0, b * self.focal + self.height as f64 / 2.0], z)
     }
 }
 
