@@ -30,6 +30,39 @@ struct Cli {
     /// REVERIE goals per house.
     #[arg(long, default_value_t = 6)]
     reverie: usize,
+    /// Instead of per-stage times, time `World::generate` (all cores) with this many houses: 72 % train, the rest
+    /// split between val_unseen and test, `--paths` R2R paths and `--reverie` goals per house, 3 val_seen paths per
+    /// training house.
+    #[arg(long)]
+    world: Option<usize>,
+}
+
+fn time_world(cli: &Cli, houses: usize, house: HouseConfig) -> anyhow::Result<()> {
+    let train = houses * 72 / 100;
+    let config = sali_env::world::WorldConfig {
+        train_houses: train,
+        val_unseen_houses: (houses - train) / 2,
+        test_houses: houses - train - (houses - train) / 2,
+        paths_per_house: cli.paths,
+        val_seen_paths_per_house: 3,
+        reverie_per_house: cli.reverie,
+        house,
+        ..sali_env::world::WorldConfig::default()
+    };
+    let started = Instant::now();
+    let world = sali_env::world::World::generate(&config)?;
+    let viewpoints: usize = world.houses.iter().map(|h| h.graph.viewpoints.len()).sum();
+    let r2r: usize = world.r2r.values().map(Vec::len).sum();
+    let reverie: usize = world.reverie.values().map(Vec::len).sum();
+    println!(
+        "World::generate: {} houses, {viewpoints} viewpoints ({:.1} per house), {r2r} R2R paths ({} instructions), \
+         {reverie} REVERIE goals in {:.1} s wall",
+        world.houses.len(),
+        viewpoints as f64 / world.houses.len().max(1) as f64,
+        3 * r2r,
+        started.elapsed().as_secs_f64()
+    );
+    Ok(())
 }
 
 /// CPU time of the whole process so far (all threads), seconds, from Linux's per-thread schedstat (ns); wall time
@@ -50,6 +83,9 @@ const STAGES: [&str; 8] = ["house", "navgraph", "records", "scan_graph", "scene"
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let house_config = HouseConfig { rooms: [cli.rooms[0], cli.rooms[1]], ..HouseConfig::default() };
+    if let Some(houses) = cli.world {
+        return time_world(&cli, houses, house_config);
+    }
     let mut totals = [0.0f64; STAGES.len()];
     let mut wall_total = 0.0;
     let (mut viewpoints, mut built) = (0usize, 0usize);

@@ -116,25 +116,37 @@ pub fn viewpoint_bboxes(
     if near.is_empty() {
         return Ok(BTreeMap::new());
     }
-    let shape_corners: Vec<[[f64; 3]; 8]> =
-        near_objects.iter().flat_map(|o| &o.shapes).map(|s| corners(s, camera_in_world)).collect();
-    // Every hit on a near object is within its farthest corner; the margin covers f32 rounding of the hit length.
-    let farthest =
-        shape_corners.iter().flatten().map(|c| (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt()).fold(0.0f64, f64::max);
-    let max_t = (farthest + 0.05) as f32;
+    // Per shape: its box corners and how far a ray may travel to meet it (its farthest corner; the margin covers
+    // f32 rounding of hit lengths).
+    let shapes: Vec<([[f64; 3]; 8], f32)> = near_objects
+        .iter()
+        .flat_map(|o| &o.shapes)
+        .map(|s| {
+            let c = corners(s, camera_in_world);
+            let farthest = c.iter().map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt()).fold(0.0, f64::max);
+            (c, (farthest + 0.05) as f32)
+        })
+        .collect();
+    let (width, height) = (config.view.width, config.view.height);
     let views: Vec<Option<Vec<u32>>> = (0..NUM_VIEWS)
         .into_par_iter()
         .map(|index| {
             let (heading, elevation) = view_angles(index);
             let camera = ViewCamera::new(heading, elevation, &config.view);
-            let union = shape_corners
-                .iter()
-                .filter_map(|c| window(&camera, c))
-                .reduce(|a, b| [a[0].min(b[0]), a[1].min(b[1]), a[2].max(b[2]), a[3].max(b[3])]);
-            union.map(|w| scene.view_instances(camera_in_world, heading, elevation, &config.view, w, max_t)).transpose()
+            // A pixel's ray can show a near shape only inside that shape's window and before its farthest corner.
+            let mut limits: Option<Vec<f32>> = None;
+            for (c, reach) in &shapes {
+                let Some([x0, y0, x1, y1]) = window(&camera, c) else { continue };
+                let limits = limits.get_or_insert_with(|| vec![0.0; width * height]);
+                for row in limits[y0 * width..y1 * width].chunks_exact_mut(width) {
+                    for l in &mut row[x0..x1] {
+                        *l = l.max(*reach);
+                    }
+                }
+            }
+            limits.map(|l| scene.view_instances(camera_in_world, heading, elevation, &config.view, &l)).transpose()
         })
         .collect::<Result<_>>()?;
-    let width = config.view.width;
     let sx = config.frame[0] as f64 / config.view.width as f64;
     let sy = config.frame[1] as f64 / config.view.height as f64;
     for (index, view) in views.iter().enumerate() {
@@ -171,4 +183,79 @@ pub fn viewpoint_bboxes(
         }
     }
     Ok(out.into_iter().map(|(k, v)| (k.to_string(), v)).collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::house::HouseConfig;
+    use crate::navgraph::{GraphConfig, NavGraph};
+
+    /// The visibility rule by brute force: count instance ids in the fully rendered views.
+    fn reference(
+        scene: &Scene,
+        house: &House,
+        camera: [f64; 3],
+        config: &BBoxConfig,
+    ) -> BTreeMap<u32, Vec<[usize; 5]>> {
+        let near: Vec<u32> =
+            house.objects.iter().filter(|o| o.distance_to(camera) < config.max_distance).map(|o| o.instance).collect();
+        let mut out: BTreeMap<u32, Vec<[usize; 5]>> = BTreeMap::new();
+        for (index, view) in scene.render_views(camera, &config.view).unwrap().iter().enumerate() {
+            let mut boxes: BTreeMap<u32, [usize; 5]> = BTreeMap::new();
+            for (k, &inst) in view.instance.iter().enumerate() {
+                if inst == 0 || !near.contains(&inst) {
+                    continue;
+                }
+                let (row, col) = (k / view.width, k % view.width);
+                let b = boxes.entry(inst).or_insert([col, row, col, row, 0]);
+                *b = [b[0].min(col), b[1].min(row), b[2].max(col), b[3].max(row), b[4] + 1];
+            }
+            for (inst, b) in boxes {
+                if b[4] >= config.min_pixels {
+                    out.entry(inst).or_default().push([index, b[0], b[1], b[2], b[3]]);
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn culled_instance_rendering_equals_full_rendering() {
+        // Native resolution boxes, so pixel bounds compare one to one.
+        let config = BBoxConfig {
+            view: ViewConfig { width: 40, height: 30, vfov_degrees: 60.0 },
+            frame: [40, 30],
+            ..Default::default()
+        };
+        let mut checked = 0;
+        let big = HouseConfig { rooms: [14, 22], ..HouseConfig::default() };
+        for (seed, house_config) in [(0, HouseConfig::default()), (1, HouseConfig::default()), (2, big)] {
+            let house = House::generate("BBoxScan001", seed, &house_config).unwrap();
+            let graph = NavGraph::build(&house, seed, &GraphConfig::default()).unwrap();
+            let scene = Scene::new(&house);
+            for vp in graph.viewpoints.iter().step_by(3) {
+                let fast = viewpoint_bboxes(&scene, &house, vp.position, &config).unwrap();
+                let slow = reference(&scene, &house, vp.position, &config);
+                let fast: BTreeMap<u32, Vec<[usize; 5]>> = fast
+                    .into_iter()
+                    .map(|(id, o)| {
+                        let boxes = o
+                            .visible_pos
+                            .iter()
+                            .zip(&o.bbox2d)
+                            .map(|(&v, b)| {
+                                let [x, y, w, h] = b.map(|c| c as usize);
+                                [v as usize, x, y, x + w - 1, y + h - 1]
+                            })
+                            .collect();
+                        (id.parse().unwrap(), boxes)
+                    })
+                    .collect();
+                assert_eq!(fast, slow, "house {seed}, viewpoint {}", vp.id);
+                checked += 1;
+            }
+        }
+        assert!(checked > 10);
+    }
 }

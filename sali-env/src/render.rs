@@ -422,8 +422,9 @@ impl Scene {
         // 2-D DDA over the grid.
         let gx = (origin[0] - self.origin[0]) / CELL;
         let gy = (origin[1] - self.origin[1]) / CELL;
-        let mut i = gx.floor() as i64;
-        let mut j = gy.floor() as i64;
+        // `fast_floor` equals `floor` here (grid coordinates are far inside i32) without a libm call.
+        let mut i = fast_floor(gx) as i64;
+        let mut j = fast_floor(gy) as i64;
         let step_i: i64 = if dir[0] > 0.0 { 1 } else { -1 };
         let step_j: i64 = if dir[1] > 0.0 { 1 } else { -1 };
         let delta_x = (CELL * inv[0]).abs();
@@ -761,29 +762,32 @@ impl Scene {
         Ok(Frame::from_samples(h, w, rows.into_iter().flatten().collect()))
     }
 
-    /// The instance ids of [`Self::render_view`] inside the pixel window `[x0, y0, x1, y1)` for hits nearer than
-    /// `max_t`; 0 elsewhere (see [`Self::trace_instance`]). One thread: callers render many views in parallel.
+    /// The instance ids of [`Self::render_view`] for hits nearer than `max_t[pixel]` (row-major, one per pixel), 0
+    /// where the limit is not positive or nothing is hit before it (see [`Self::trace_instance`]). One thread: callers
+    /// render many views in parallel.
     pub fn view_instances(
         &self,
         camera_in_world: [f64; 3],
         heading: f64,
         elevation: f64,
         config: &ViewConfig,
-        window: [usize; 4],
-        max_t: f32,
+        max_t: &[f32],
     ) -> Result<Vec<u32>> {
         check_view_config(config)?;
         check_camera(camera_in_world)?;
         if !(heading.is_finite() && elevation.is_finite()) {
             return Err(EnvError::config(format!("view direction ({heading}, {elevation}) is not finite")));
         }
-        let origin = to_f32_3(camera_in_world);
         let (w, h) = (config.width, config.height);
+        if max_t.len() != w * h {
+            return Err(EnvError::config(format!("{} ray limits for a {w}x{h} view", max_t.len())));
+        }
+        let origin = to_f32_3(camera_in_world);
         let camera = ViewCamera::new(heading, elevation, config);
         let mut out = vec![0; w * h];
-        for y in window[1]..window[3].min(h) {
-            for x in window[0]..window[2].min(w) {
-                out[y * w + x] = self.trace_instance(origin, camera.ray(x, y), max_t);
+        for (k, (o, &limit)) in out.iter_mut().zip(max_t).enumerate() {
+            if limit > 0.0 {
+                *o = self.trace_instance(origin, camera.ray(k % w, k / w), limit);
             }
         }
         Ok(out)
