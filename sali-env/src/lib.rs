@@ -32,6 +32,7 @@ pub mod render;
 pub mod semantics;
 pub mod simulator;
 pub mod stats;
+pub mod stream;
 pub mod world;
 
 pub use error::{EnvError, Result};
