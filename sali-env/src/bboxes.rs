@@ -5,6 +5,8 @@ use std::collections::BTreeMap;
 
 use sali_eval::BBoxObject;
 
+use std::sync::{Arc, Mutex};
+
 use rayon::prelude::*;
 
 use crate::error::Result;
@@ -38,6 +40,32 @@ impl Default for BBoxConfig {
 /// Points nearer the camera plane than this (metres along the view direction) are left out of a shape's projection;
 /// a ray of a view meets them only within ~1.5 µm of the camera, below f32 resolution at house coordinates.
 const NEAR_PLANE: f64 = 1e-6;
+
+/// The 36 view cameras of `view` with their pixel rays. They depend on the view settings only, so the last set is kept
+/// for the next viewpoint (every viewpoint of a world uses the same settings).
+fn view_cameras(view: &ViewConfig) -> Arc<Vec<(ViewCamera, Vec<[f32; 3]>)>> {
+    type Cameras = Arc<Vec<(ViewCamera, Vec<[f32; 3]>)>>;
+    static LAST: Mutex<Option<(ViewConfig, Cameras)>> = Mutex::new(None);
+    if let Ok(last) = LAST.lock()
+        && let Some((v, cameras)) = last.as_ref()
+        && v == view
+    {
+        return cameras.clone();
+    }
+    let cameras: Cameras = Arc::new(
+        (0..NUM_VIEWS)
+            .map(|index| {
+                let (heading, elevation) = view_angles(index);
+                let camera = ViewCamera::new(heading, elevation, view);
+                (camera, camera.rays())
+            })
+            .collect(),
+    );
+    if let Ok(mut last) = LAST.lock() {
+        *last = Some((*view, cameras.clone()));
+    }
+    cameras
+}
 
 /// Corners of a shape's bounding box relative to the camera.
 fn corners(shape: &Shape, camera: [f64; 3]) -> [[f64; 3]; 8] {
@@ -109,6 +137,7 @@ pub fn viewpoint_bboxes(
     camera_in_world: [f64; 3],
     config: &BBoxConfig,
 ) -> Result<BTreeMap<String, BBoxObject>> {
+    crate::render::check_view_config(&config.view)?;
     let near_objects: Vec<&Object> =
         house.objects.iter().filter(|o| o.distance_to(camera_in_world) < config.max_distance).collect();
     let near: BTreeMap<u32, &str> = near_objects.iter().map(|o| (o.instance, o.name.as_str())).collect();
@@ -128,11 +157,10 @@ pub fn viewpoint_bboxes(
         })
         .collect();
     let (width, height) = (config.view.width, config.view.height);
-    let views: Vec<Option<Vec<u32>>> = (0..NUM_VIEWS)
-        .into_par_iter()
-        .map(|index| {
-            let (heading, elevation) = view_angles(index);
-            let camera = ViewCamera::new(heading, elevation, &config.view);
+    let cameras = view_cameras(&config.view);
+    let views: Vec<Option<Vec<u32>>> = cameras
+        .par_iter()
+        .map(|(camera, rays)| {
             // A pixel's ray can show a near shape only inside that shape's window and before its farthest corner.
             let mut limits: Option<Vec<f32>> = None;
             for (c, reach) in &shapes {
@@ -144,7 +172,7 @@ pub fn viewpoint_bboxes(
                     }
                 }
             }
-            limits.map(|l| scene.view_instances(camera_in_world, heading, elevation, &config.view, &l)).transpose()
+            limits.map(|l| scene.ray_instances(camera_in_world, rays, &l)).transpose()
         })
         .collect::<Result<_>>()?;
     let sx = config.frame[0] as f64 / config.view.width as f64;

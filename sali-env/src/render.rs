@@ -762,35 +762,20 @@ impl Scene {
         Ok(Frame::from_samples(h, w, rows.into_iter().flatten().collect()))
     }
 
-    /// The instance ids of [`Self::render_view`] for hits nearer than `max_t[pixel]` (row-major, one per pixel), 0
-    /// where the limit is not positive or nothing is hit before it (see [`Self::trace_instance`]). One thread: callers
-    /// render many views in parallel.
-    pub fn view_instances(
-        &self,
-        camera_in_world: [f64; 3],
-        heading: f64,
-        elevation: f64,
-        config: &ViewConfig,
-        max_t: &[f32],
-    ) -> Result<Vec<u32>> {
-        check_view_config(config)?;
+    /// Instance ids for rays from `camera_in_world` along the unit directions `rays` (for a view: [`ViewCamera::rays`],
+    /// which [`Self::render_view`] traces), each for a hit nearer than its `max_t`; 0 where the limit is not positive
+    /// or nothing is hit before it (see [`Self::trace_instance`]). One thread: callers render many views in parallel.
+    pub fn ray_instances(&self, camera_in_world: [f64; 3], rays: &[[f32; 3]], max_t: &[f32]) -> Result<Vec<u32>> {
         check_camera(camera_in_world)?;
-        if !(heading.is_finite() && elevation.is_finite()) {
-            return Err(EnvError::config(format!("view direction ({heading}, {elevation}) is not finite")));
-        }
-        let (w, h) = (config.width, config.height);
-        if max_t.len() != w * h {
-            return Err(EnvError::config(format!("{} ray limits for a {w}x{h} view", max_t.len())));
+        if max_t.len() != rays.len() {
+            return Err(EnvError::config(format!("{} ray limits for {} rays", max_t.len(), rays.len())));
         }
         let origin = to_f32_3(camera_in_world);
-        let camera = ViewCamera::new(heading, elevation, config);
-        let mut out = vec![0; w * h];
-        for (k, (o, &limit)) in out.iter_mut().zip(max_t).enumerate() {
-            if limit > 0.0 {
-                *o = self.trace_instance(origin, camera.ray(k % w, k / w), limit);
-            }
-        }
-        Ok(out)
+        Ok(rays
+            .iter()
+            .zip(max_t)
+            .map(|(&dir, &limit)| if limit > 0.0 { self.trace_instance(origin, dir, limit) } else { 0 })
+            .collect())
     }
 
     /// Render the 36 discrete views, in index order.
@@ -844,6 +829,11 @@ impl ViewCamera {
         to_f32_3(d.map(|c| c / norm))
     }
 
+    /// The rays of every pixel, row-major.
+    pub fn rays(&self) -> Vec<[f32; 3]> {
+        (0..self.height).flat_map(|y| (0..self.width).map(move |x| self.ray(x, y))).collect()
+    }
+
     /// Continuous pixel coordinates (column, row; pixel centres at `k + ½`) of a point given relative to the camera,
     /// and its depth along `forward`.
     pub fn project(&self, p: [f64; 3]) -> ([f64; 2], f64) {
@@ -862,7 +852,7 @@ fn check_camera(camera: [f64; 3]) -> Result<()> {
     }
 }
 
-fn check_view_config(config: &ViewConfig) -> Result<()> {
+pub(crate) fn check_view_config(config: &ViewConfig) -> Result<()> {
     if config.width == 0 || config.height == 0 || config.width > 8192 || config.height > 8192 {
         return Err(EnvError::config(format!("view size {}x{} is not in 1..=8192", config.width, config.height)));
     }
