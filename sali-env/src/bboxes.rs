@@ -164,7 +164,7 @@ pub fn viewpoint_bboxes(
             // A pixel's ray can show a near shape only inside that shape's window and before its farthest corner.
             let mut limits: Option<Vec<f32>> = None;
             for (c, reach) in &shapes {
-                let Some([x0, y0, x1, y1]) = window(&camera, c) else { continue };
+                let Some([x0, y0, x1, y1]) = window(camera, c) else { continue };
                 let limits = limits.get_or_insert_with(|| vec![0.0; width * height]);
                 for row in limits[y0 * width..y1 * width].chunks_exact_mut(width) {
                     for l in &mut row[x0..x1] {
