@@ -5,7 +5,8 @@
 //! connectivity ([`navgraph`]), ray-cast panoramas and the 36 DUET views with RGB, depth, mpcat40 semantics and
 //! instance ids ([`render`]), R2R / REVERIE episodes with generated instructions and `BBoxes.json` ([`episodes`],
 //! [`bboxes`]), and the dataset writer ([`world`]). The [`simulator`] runs episodes over any scan graph (procedural
-//! or real) with observations from the renderer or from panoramas on disk ([`observe`]). It trains nothing and
+//! or real) with observations from the renderer or from panoramas on disk ([`observe`]); [`stream`] renders training
+//! data (panoramas, views, imagination samples) on demand, deterministically by seed. It trains nothing and
 //! scores nothing: metrics live in `sali-eval`, whose types it reads and writes.
 //!
 //! ```
