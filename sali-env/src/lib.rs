@@ -4,8 +4,10 @@
 //! of typed rooms furnished by room-type priors ([`house`], [`priors`]), navigation graphs written as Matterport
 //! connectivity ([`navgraph`]), ray-cast panoramas and the 36 DUET views with RGB, depth, mpcat40 semantics and
 //! instance ids ([`render`]), R2R / REVERIE episodes with generated instructions and `BBoxes.json` ([`episodes`],
-//! [`language`], [`bboxes`]), and the dataset writer ([`world`]). The [`simulator`] runs episodes over any scan graph (procedural
-//! or real) with observations from the renderer or from panoramas on disk ([`observe`]). It trains nothing and
+//! [`language`], [`bboxes`]), and the dataset writer ([`world`]). Floor plans follow room-adjacency priors
+//! ([`adjacency`]; measured by [`plan_stats`]). The [`simulator`] runs episodes over any scan graph (procedural or
+//! real) with observations from the renderer or from panoramas on disk ([`observe`]); [`stream`] renders training
+//! data (panoramas, views, imagination samples) on demand, deterministically by seed. It trains nothing and
 //! scores nothing: metrics live in `sali-eval`, whose types it reads and writes.
 //!
 //! ```
@@ -37,6 +39,7 @@ pub mod render;
 pub mod semantics;
 pub mod simulator;
 pub mod stats;
+pub mod stream;
 pub mod world;
 
 pub use error::{EnvError, Result};
