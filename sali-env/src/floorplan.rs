@@ -352,8 +352,10 @@ struct DoorTree {
 const THROUGH_DEAD_END: f64 = 4.0;
 
 /// Grow the door tree from the entrance (the entryway, else the living room, else room 0): at each step the best
-/// door from a reached room to an unreached one, never leaving a dead-end room while another door is open.
-/// `None` when some room cannot be reached.
+/// door from a reached room to an unreached one. Rooms one walks through come first; bathrooms, closets and laundry
+/// rooms are attached once every such room is reached, each through its best door to any reached neighbour (so its
+/// host is drawn in proportion to the pairs' odds, the door noise being Gumbel), and no room is entered through a
+/// dead end while another door is open. `None` when some room cannot be reached.
 fn door_tree(types: &[RoomType], walls: &[SharedWall], noise: &[f64]) -> Option<DoorTree> {
     let n = types.len();
     let root = types
@@ -366,8 +368,8 @@ fn door_tree(types: &[RoomType], walls: &[SharedWall], noise: &[f64]) -> Option<
     let weight = |w: &SharedWall, k: usize| affinity(types[w.rooms[0]], types[w.rooms[1]]).odds().ln() + noise[k];
     let mut tree = DoorTree { edges: Vec::with_capacity(n.saturating_sub(1)), score: 0.0 };
     for _ in 1..n {
-        // (through a dead end, weight, wall, new room); the first key keeps dead ends as leaves when possible.
-        let mut best: Option<(bool, f64, usize, usize)> = None;
+        // Ranked by (not through a dead end, not into a dead end, weight).
+        let mut best: Option<((bool, bool), f64, usize, usize)> = None;
         for (k, w) in walls.iter().enumerate() {
             let [a, b] = w.rooms;
             let (from, to) = match (reached[a], reached[b]) {
@@ -375,20 +377,20 @@ fn door_tree(types: &[RoomType], walls: &[SharedWall], noise: &[f64]) -> Option<
                 (false, true) => (b, a),
                 _ => continue,
             };
-            let through = from != root && is_dead_end(types[from]);
-            let candidate = (through, weight(w, k), k, to);
+            let rank = (!(from != root && is_dead_end(types[from])), !is_dead_end(types[to]));
+            let candidate = (rank, weight(w, k), k, to);
             let better = match best {
                 None => true,
-                Some((bt, bw, _, _)) => (!through && bt) || (through == bt && candidate.1 > bw),
+                Some((best_rank, best_weight, _, _)) => rank > best_rank || (rank == best_rank && candidate.1 > best_weight),
             };
             if better {
                 best = Some(candidate);
             }
         }
-        let (through, w, k, to) = best?;
+        let ((open, _), w, k, to) = best?;
         reached[to] = true;
         tree.edges.push(k);
-        tree.score += w - if through { THROUGH_DEAD_END } else { 0.0 };
+        tree.score += w - if open { 0.0 } else { THROUGH_DEAD_END };
     }
     Some(tree)
 }
