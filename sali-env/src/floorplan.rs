@@ -381,7 +381,9 @@ fn door_tree(types: &[RoomType], walls: &[SharedWall], noise: &[f64]) -> Option<
             let candidate = (rank, weight(w, k), k, to);
             let better = match best {
                 None => true,
-                Some((best_rank, best_weight, _, _)) => rank > best_rank || (rank == best_rank && candidate.1 > best_weight),
+                Some((best_rank, best_weight, _, _)) => {
+                    rank > best_rank || (rank == best_rank && candidate.1 > best_weight)
+                }
             };
             if better {
                 best = Some(candidate);
