@@ -122,12 +122,13 @@ impl Default for HouseConfig {
     }
 }
 
-fn uniform(rng: &mut ChaCha8Rng, range: [f64; 2]) -> f64 {
+/// A uniform draw from `range` (its lower end when the range is empty).
+pub(crate) fn uniform(rng: &mut ChaCha8Rng, range: [f64; 2]) -> f64 {
     if range[1] > range[0] { rng.random_range(range[0]..range[1]) } else { range[0] }
 }
 
 /// Round to centimetres, so that house files stay short and walls line up exactly.
-fn cm(v: f64) -> f64 {
+pub(crate) fn cm(v: f64) -> f64 {
     (v * 100.0).round() / 100.0
 }
 

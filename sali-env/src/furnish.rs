@@ -6,6 +6,7 @@ use rand::RngExt;
 use rand::seq::IndexedRandom;
 use rand_chacha::ChaCha8Rng;
 
+use crate::floorplan::{cm, uniform};
 use crate::house::{House, Object, Rect, Room, Shape, WallAxis};
 use crate::priors::{
     ENSEMBLE_ABSENT_FACTOR, ObjectKind, Placement, RoomType, ShapeKind, ensemble, object_kind, priors,
@@ -20,15 +21,6 @@ pub(crate) fn furnish_house(rng: &mut ChaCha8Rng, house: &House, next_instance: 
     }
     *next_instance = furnisher.next_instance;
     furnisher.objects
-}
-
-fn uniform(rng: &mut ChaCha8Rng, range: [f64; 2]) -> f64 {
-    if range[1] > range[0] { rng.random_range(range[0]..range[1]) } else { range[0] }
-}
-
-/// Round to centimetres, so that house files stay short.
-fn cm(v: f64) -> f64 {
-    (v * 100.0).round() / 100.0
 }
 
 /// Where the previous member of an ensemble went, so the next one stands beside it.
