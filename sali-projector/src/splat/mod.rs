@@ -5,6 +5,7 @@
 //! [`kernels`] over points placed by [`locate`], merges them into a [`Guidance`] ([`guidance`]); [`History`]
 //! ([`history`]) keeps the last K frames and renders them.
 
+mod channels;
 mod guidance;
 mod history;
 mod kernels;
@@ -14,6 +15,7 @@ mod zbuffer;
 pub use guidance::Guidance;
 pub use history::{FrameKind, History};
 // The submodules share one namespace: each reads its siblings' items through `super::*`.
+use channels::*;
 use kernels::*;
 use locate::*;
 use zbuffer::*;
@@ -25,7 +27,7 @@ use nalgebra::Point3;
 use rayon::prelude::*;
 
 use crate::Threads;
-use crate::cloud::{Channel, ChannelData, ColumnTable, PanoFrame, PointCloud, RGB, SmallValues, is_point};
+use crate::cloud::{Channel, ChannelData, ColumnTable, PanoFrame, PointCloud, RGB, is_point};
 use crate::error::{ProjectorError, Result};
 use crate::geometry::{
     DEPTH_SCALE_M, LOCATE_BATCH, LocateScratch, PanoFromWorld, PanoPose, PanoSize, PixelLocator, Z_TOLERANCE_M,
