@@ -43,10 +43,10 @@ struct Common {
     #[arg(long)]
     submission: PathBuf,
     /// Which evaluator to reproduce.
-    #[arg(long, value_enum, default_value_t = Protocol::Official)]
+    #[arg(long, default_value = "official", value_parser = choices::<Protocol>(&Protocol::ALL.map(Protocol::name)))]
     protocol: Protocol,
     /// How to read trajectories.
-    #[arg(long, value_enum, default_value_t = SubmissionFormat::Auto)]
+    #[arg(long, default_value = "auto", value_parser = choices::<SubmissionFormat>(&SubmissionFormat::ALL.map(SubmissionFormat::name)))]
     format: SubmissionFormat,
     /// Official R2R protocol: charge the graph distance for steps between non-adjacent viewpoints instead of refusing.
     #[arg(long)]
@@ -60,6 +60,16 @@ struct Common {
     /// Add the SALI paper's instruction subsets S1 (rooms only), S2 (objects only), S3 (rich).
     #[arg(long)]
     subsets: bool,
+}
+
+/// A flag taking one of `names` (listed in `--help`), parsed with the type's `FromStr`: the library's types carry no
+/// clap derives, so library users do not compile clap.
+fn choices<T>(names: &[&'static str]) -> impl clap::builder::TypedValueParser<Value = T>
+where
+    T: std::str::FromStr<Err = String> + Clone + Send + Sync + 'static,
+{
+    use clap::builder::TypedValueParser;
+    clap::builder::PossibleValuesParser::new(names.iter().copied()).try_map(|s| s.parse::<T>())
 }
 
 fn main() -> ExitCode {

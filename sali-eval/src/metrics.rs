@@ -18,7 +18,7 @@ use crate::submission::{Prediction, Submission};
 pub const ERROR_MARGIN: f64 = 3.0;
 
 /// Which evaluator to reproduce.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, clap::ValueEnum, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Protocol {
     /// Matterport3DSimulator `tasks/R2R/eval.py` (R2R) and REVERIE `eval_release.py`.
@@ -34,6 +34,27 @@ pub enum Protocol {
     /// of graph distances between consecutive viewpoints (jumps allowed); SPL divides by the annotated path length,
     /// floored at 0.01.
     Duet,
+}
+
+impl Protocol {
+    /// Every protocol.
+    pub const ALL: [Protocol; 2] = [Protocol::Official, Protocol::Duet];
+
+    /// The lower-case name (`--protocol`, JSON).
+    pub fn name(self) -> &'static str {
+        match self {
+            Protocol::Official => "official",
+            Protocol::Duet => "duet",
+        }
+    }
+}
+
+impl std::str::FromStr for Protocol {
+    type Err = String;
+
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        Protocol::ALL.into_iter().find(|p| p.name() == s).ok_or_else(|| format!("unknown protocol {s:?}"))
+    }
 }
 
 /// Options of one evaluation.

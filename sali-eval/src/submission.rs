@@ -13,7 +13,7 @@ use serde_json::Value;
 use crate::error::{EvalError, Result, parse_json, read_file};
 
 /// How to read `trajectory`.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum SubmissionFormat {
     /// Decide from the file: steps with numbers after the viewpoint are standard, lists of strings are segments.
@@ -23,6 +23,29 @@ pub enum SubmissionFormat {
     Standard,
     /// DUET's `[[start], [v1, v2], ...]`, flattened into one path.
     Segments,
+}
+
+impl SubmissionFormat {
+    /// Every format.
+    pub const ALL: [SubmissionFormat; 3] =
+        [SubmissionFormat::Auto, SubmissionFormat::Standard, SubmissionFormat::Segments];
+
+    /// The lower-case name (`--format`).
+    pub fn name(self) -> &'static str {
+        match self {
+            SubmissionFormat::Auto => "auto",
+            SubmissionFormat::Standard => "standard",
+            SubmissionFormat::Segments => "segments",
+        }
+    }
+}
+
+impl std::str::FromStr for SubmissionFormat {
+    type Err = String;
+
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        SubmissionFormat::ALL.into_iter().find(|f| f.name() == s).ok_or_else(|| format!("unknown format {s:?}"))
+    }
 }
 
 /// One agent output, normalised.
