@@ -366,6 +366,12 @@ fn generate_house(config: &WorldConfig, index: usize, split: Split) -> Result<Ge
 impl World {
     /// Generate a world; houses are built in parallel, the result does not depend on the thread count.
     pub fn generate(config: &WorldConfig) -> Result<World> {
+        Self::generate_with_progress(config, &|_| {})
+    }
+
+    /// [`World::generate`], calling `on_house(total)` as each house is done (from any thread, in any order), so a
+    /// caller can show progress over `total` houses.
+    pub fn generate_with_progress(config: &WorldConfig, on_house: &(dyn Fn(usize) + Sync)) -> Result<World> {
         config.validate()?;
         let mut plan = Vec::new();
         for (split, n) in [
@@ -377,8 +383,12 @@ impl World {
                 plan.push(split);
             }
         }
-        let generated: Vec<Generated> =
-            plan.par_iter().enumerate().map(|(i, &split)| generate_house(config, i, split)).collect::<Result<_>>()?;
+        let total = plan.len();
+        let generated: Vec<Generated> = plan
+            .par_iter()
+            .enumerate()
+            .map(|(i, &split)| generate_house(config, i, split).inspect(|_| on_house(total)))
+            .collect::<Result<_>>()?;
         let mut world = World {
             config: *config,
             houses: Vec::new(),

@@ -66,7 +66,18 @@ impl GenWorldArgs {
 pub fn run(args: &GenWorldArgs) -> anyhow::Result<()> {
     let config = args.config();
     let started = Instant::now();
-    let world = World::generate(&config).context("generating the world")?;
+    // A bar on a terminal (indicatif hides it when stderr is not one, as in CI).
+    let bar = indicatif::ProgressBar::new(0).with_style(
+        indicatif::ProgressStyle::with_template("{msg} {bar:40} {pos}/{len} houses, {elapsed} (eta {eta})")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar.set_message(format!("generating {} houses", config.preset.name()));
+    let on_house = |total: usize| {
+        bar.set_length(total as u64);
+        bar.inc(1);
+    };
+    let world = World::generate_with_progress(&config, &on_house).context("generating the world")?;
+    bar.finish_and_clear();
     world.write(&args.out).with_context(|| format!("writing {}", args.out.display()))?;
     let r2r: usize = world.r2r.values().map(Vec::len).sum();
     let reverie: usize = world.reverie.values().map(Vec::len).sum();
