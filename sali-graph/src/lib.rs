@@ -9,8 +9,8 @@
 //! navigable node of each. [`build_policy_inputs`] turns a batch of memories into the padded tensors
 //! the policy reads (DUET_SPEC §7.1 names, shapes and orders, plus the imagination inputs).
 //!
-//! [`duet_scene`] parses DUET's reference scenes and replays their teacher-forced rollouts through the
-//! memory, with the network supplied by the caller (the parity checks of the graph and of the policy).
+//! [`DuetScene`] parses DUET's reference scenes and [`teacher_forced_rollout`] replays their teacher-forced rollouts
+//! through the memory, with the network supplied by the caller (the parity checks of the graph and of the policy).
 //!
 //! It does no IO and runs no network: node embeddings come from the caller (the policy's panorama
 //! encoder), imagined panoramas are opaque [`PanoramaHandle`]s, and tensors are plain
@@ -37,32 +37,32 @@
 //! # Ok::<(), sali_graph::GraphError>(())
 //! ```
 
-pub mod duet_scene;
-pub mod error;
-pub mod export;
-pub mod floyd;
-pub mod graph_map;
-pub mod imagination;
-pub mod inputs;
-pub mod memory;
-pub mod observation;
-pub mod pos;
-pub mod tensor;
+mod duet_scene;
+mod error;
+mod export;
+mod floyd;
+mod graph_map;
+mod imagination;
+mod inputs;
+mod memory;
+mod observation;
+mod pos;
+mod tensor;
 
 pub use duet_scene::{
     DuetScene, RolloutKind, RolloutModel, RolloutRecord, SceneRollout, SceneStep, SceneTrajectory, StepPanorama,
     TEACHER_ENDED, teacher_forced_rollout,
 };
 pub use error::{GraphError, Result};
-pub use export::{ExportConfig, MemorySnapshot};
+pub use export::{DistanceSnapshot, EdgeSnapshot, ExportConfig, ImaginedSnapshot, MemorySnapshot, RealNodeSnapshot};
 pub use floyd::{FloydGraph, UNKNOWN_DISTANCE};
-pub use graph_map::{GraphMap, RealNodeId};
+pub use graph_map::{GraphMap, RealNodeId, euclidean};
 pub use imagination::{
     Imagination, ImagineOutcome, ImaginedAttachment, ImaginedId, ImaginedNode, ImaginedNodeSpec, NodeKind, NodeRef,
-    PanoramaHandle, PruningConfig,
+    PanoramaHandle, PruningConfig, cosine, position_mse, pruning_criterion,
 };
-pub use inputs::{PolicyInputs, SampleInput, build_policy_inputs};
+pub use inputs::{CAND_IDX_STOP, IDX_NONE, IDX_PAD, PolicyInputs, SampleInput, build_policy_inputs};
 pub use memory::{HybridMemory, MemoryConfig};
 pub use observation::{Candidate, Observation, PanoramaTokens};
-pub use pos::{POS_DIM, STOP_POS_FTS, pos_fts_row};
+pub use pos::{MAX_DIST, MAX_STEP, POS_DIM, STOP_POS_FTS, pos_fts_row, relative_heading_elevation};
 pub use tensor::HostTensor;

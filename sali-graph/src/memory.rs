@@ -98,7 +98,7 @@ impl HybridMemory {
         Ok(())
     }
 
-    /// The whole memory as JSON (lossless; see [`crate::export`] for the picture-oriented snapshot).
+    /// The whole memory as JSON (lossless; see [`crate::MemorySnapshot`] for the picture-oriented snapshot).
     pub fn to_json(&self) -> Result<String> {
         serde_json::to_string(self).map_err(|e| GraphError::Serialization { reason: e.to_string() })
     }

@@ -6,7 +6,7 @@ use rand_chacha::ChaCha8Rng;
 
 use sali_graph::{
     HybridMemory, ImagineOutcome, ImaginedNodeSpec, MemoryConfig, NodeKind, NodeRef, PanoramaHandle, PolicyInputs,
-    PruningConfig, RealNodeId, SampleInput, UNKNOWN_DISTANCE, build_policy_inputs, graph_map::euclidean,
+    PruningConfig, RealNodeId, SampleInput, UNKNOWN_DISTANCE, build_policy_inputs, euclidean,
 };
 
 use crate::common::world::{Explorer, World};
