@@ -45,8 +45,12 @@ pub struct Config {
     pub graph_sprels: bool,
     /// Learned global/local fusion (`sap_fuse_linear`); false = fixed 0.5.
     pub glocal_fuse: bool,
-    /// Text updated by the cross-modal layers; this port supports only `false` (DUET fine-tuning).
+    /// Pre-training layout: every x-layer also holds the `lang_*` modules of `forward_lang2visn` (MLM).
     pub use_lang2visn_attn: bool,
+    /// Classes of the MRC targets (`image_classifier` output width; DUET: 1000 ImageNet classes).
+    pub image_prob_size: usize,
+    /// Classes of the object MRC targets; 0 or `image_prob_size` shares `image_classifier`.
+    pub obj_prob_size: usize,
     /// Pano encoder norm1/norm2 epsilon (torch `nn.LayerNorm` default 1e-5); not in DUET's JSON.
     pub pano_layer_norm_eps: f64,
 }
@@ -72,6 +76,8 @@ impl Default for Config {
             graph_sprels: true,
             glocal_fuse: true,
             use_lang2visn_attn: false,
+            image_prob_size: 1000,
+            obj_prob_size: 0,
             pano_layer_norm_eps: 1e-5,
         }
     }
@@ -130,9 +136,6 @@ impl Config {
                 "hidden_size {} is not a multiple of num_attention_heads {}",
                 self.hidden_size, self.num_attention_heads
             ));
-        }
-        if self.use_lang2visn_attn {
-            return bad("use_lang2visn_attn = true (pre-training layout) is not supported".into());
         }
         if self.has_objects() && self.obj_feat_size != self.image_feat_size {
             return bad(format!(

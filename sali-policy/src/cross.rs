@@ -1,14 +1,15 @@
 //! The cross-modal branches of mode `navigation`: `global_encoder.*` (map, with GASA) and `local_encoder.*`.
 //!
 //! Reference: `vilmodel.py` `GraphLXRTXLayer`, `CrossmodalEncoder`, `GlobalMapEncoder`, `LocalVPEncoder`
-//! (VLN-DUET @ 93e8b23), run with `use_lang2visn_attn=False`: the text is never updated.
+//! (VLN-DUET @ 93e8b23). Navigation never updates the text; with `use_lang2visn_attn` (pre-training) each
+//! x-layer also holds the `lang_*` modules of `forward_lang2visn`, which only MLM uses.
 
 use candle_core::{DType, Tensor};
 
 use crate::config::Config;
 use crate::error::Result;
 use crate::nn::{Attention, DenseResidual, Embedding, Intermediate, KeyValue, LayerNorm, Linear};
-use crate::weights::{Init, Vb};
+use crate::weights::{Backend, Init, Vb};
 
 /// `x_layers.N`: cross-attention to text, self-attention, FFN; all post-LN.
 #[derive(Debug, Clone)]
@@ -19,13 +20,35 @@ pub struct XLayer {
     self_output: DenseResidual,
     inter: Intermediate,
     output: DenseResidual,
+    lang: Option<LangBranch>,
+}
+
+/// `lang_self_att`, `lang_inter`, `lang_output` of a pre-training x-layer (`use_lang2visn_attn`).
+#[derive(Debug, Clone)]
+struct LangBranch {
+    self_att: Attention,
+    self_output: DenseResidual,
+    inter: Intermediate,
+    output: DenseResidual,
 }
 
 impl XLayer {
-    /// Load `visual_attention.*`, `visn_self_att.*`, `visn_inter.*`, `visn_output.*`.
+    /// Load `visual_attention.*`, `visn_self_att.*`, `visn_inter.*`, `visn_output.*`, and with
+    /// `use_lang2visn_attn` also `lang_self_att.*`, `lang_inter.*`, `lang_output.*`.
     pub fn load(vb: Vb, cfg: &Config) -> Result<Self> {
         let (d, eps, h) = (cfg.hidden_size, cfg.layer_norm_eps, cfg.num_attention_heads);
+        let lang = if cfg.use_lang2visn_attn {
+            Some(LangBranch {
+                self_att: Attention::load_self(vb.pp("lang_self_att").pp("self"), d, h)?,
+                self_output: DenseResidual::load(vb.pp("lang_self_att").pp("output"), d, d, eps)?,
+                inter: Intermediate::load(vb.pp("lang_inter"), d, cfg.intermediate_size)?,
+                output: DenseResidual::load(vb.pp("lang_output"), cfg.intermediate_size, d, eps)?,
+            })
+        } else {
+            None
+        };
         Ok(Self {
+            lang,
             cross_att: Attention::load(vb.pp("visual_attention").pp("att"), d, d, h)?,
             cross_output: DenseResidual::load(vb.pp("visual_attention").pp("output"), d, d, eps)?,
             self_att: Attention::load_self(vb.pp("visn_self_att").pp("self"), d, h)?,
@@ -49,6 +72,27 @@ impl XLayer {
         let h = self.inter.forward(&x)?;
         self.output.forward(&h, &x)
     }
+
+    /// DUET's `forward_lang2visn`: the text attends to the visual tokens through `visual_attention` (the
+    /// same weights as the visual direction), then runs `lang_self_att`, `lang_inter`, `lang_output`.
+    /// Masks are additive: `txt_mask [B,1,1,Lt]`, `visn_mask [B,1,1,L]`.
+    pub fn forward_lang2visn(
+        &self,
+        txt: &Tensor,
+        txt_mask: &Tensor,
+        visn: &Tensor,
+        visn_mask: &Tensor,
+    ) -> Result<Tensor> {
+        let lang = self.lang.as_ref().ok_or_else(|| {
+            crate::error::PolicyError::Config("forward_lang2visn needs use_lang2visn_attn = true".into())
+        })?;
+        let a = self.cross_att.forward(txt, visn, Some(visn_mask))?;
+        let a = self.cross_output.forward(&a, txt)?;
+        let s = lang.self_att.forward_self(&a, Some(txt_mask))?;
+        let a = lang.self_output.forward(&s, &a)?;
+        let h = lang.inter.forward(&a)?;
+        lang.output.forward(&h, &a)
+    }
 }
 
 /// `encoder.x_layers.*` of one branch.
@@ -68,6 +112,11 @@ impl CrossmodalEncoder {
     /// Text keys/values of every layer (cache them once per episode).
     pub fn text_key_values(&self, txt_embeds: &Tensor) -> Result<Vec<KeyValue>> {
         self.layers.iter().map(|l| l.text_key_value(txt_embeds)).collect()
+    }
+
+    /// The layers, in order.
+    pub fn layers(&self) -> &[XLayer] {
+        &self.layers
     }
 
     /// Run every layer.
@@ -137,9 +186,19 @@ impl NodeEmbedding {
 #[derive(Debug, Clone)]
 pub struct GlobalMapEncoder {
     node_embedding: NodeEmbedding,
-    /// `sprel_linear` as the scalars (w, b) of `w * d + b`; `None` without GASA.
-    sprel: Option<(f64, f64)>,
+    sprel: Sprel,
     encoder: CrossmodalEncoder,
+}
+
+/// `sprel_linear` (GASA's `w * d + b`).
+#[derive(Debug, Clone)]
+enum Sprel {
+    /// No GASA (`graph_sprels = false`).
+    Off,
+    /// The scalars on the host, applied with one `affine` (inference).
+    Host(f64, f64),
+    /// The trainable `weight [1, 1]` and `bias [1]` (autograd).
+    Tensors { weight: Tensor, bias: Tensor },
 }
 
 impl GlobalMapEncoder {
@@ -147,11 +206,17 @@ impl GlobalMapEncoder {
     pub fn load(vb: Vb, cfg: &Config) -> Result<Self> {
         let sprel = if cfg.graph_sprels {
             let s = vb.pp("sprel_linear");
-            let w = s.get(&[1, 1], "weight", Init::Normal)?.flatten_all()?.to_vec1::<f32>()?[0];
-            let b = s.get(&[1], "bias", Init::Zeros)?.to_vec1::<f32>()?[0];
-            Some((f64::from(w), f64::from(b)))
+            let (weight, bias) = (s.get(&[1, 1], "weight", Init::Normal)?, s.get(&[1], "bias", Init::Zeros)?);
+            match vb.backend() {
+                Backend::Autograd => Sprel::Tensors { weight, bias },
+                Backend::Kernels => {
+                    let w = weight.flatten_all()?.to_vec1::<f32>()?[0];
+                    let b = bias.to_vec1::<f32>()?[0];
+                    Sprel::Host(f64::from(w), f64::from(b))
+                }
+            }
         } else {
-            None
+            Sprel::Off
         };
         Ok(Self {
             node_embedding: NodeEmbedding::load(vb.clone(), cfg, "gmap_pos_embeddings", "gmap_step_embeddings")?,
@@ -173,15 +238,16 @@ impl GlobalMapEncoder {
     /// Additive self-attention mask `extend_neg_masks(masks) + (w d + b)`, `[B,1,L,L]` (or `[B,1,1,L]`).
     pub fn visn_mask(&self, masks: &Tensor, pair_dists: &Tensor) -> Result<Tensor> {
         let ext = crate::nn::extend_neg_masks(masks)?;
-        match self.sprel {
-            None => Ok(ext),
-            Some((w, b)) => {
-                let (bs, l, _) = pair_dists.dims3()?;
-                // Linear(1,1) on a scalar is w*d + b; affine keeps it elementwise.
-                let sprel = pair_dists.affine(w, b)?.reshape((bs, 1, l, l))?;
-                Ok(ext.broadcast_add(&sprel)?)
+        let (bs, l, _) = pair_dists.dims3()?;
+        let sprel = match &self.sprel {
+            Sprel::Off => return Ok(ext),
+            // Linear(1,1) on a scalar is w*d + b; affine keeps it elementwise.
+            Sprel::Host(w, b) => pair_dists.affine(*w, *b)?,
+            Sprel::Tensors { weight, bias } => {
+                pair_dists.broadcast_mul(&weight.reshape((1, 1, 1))?)?.broadcast_add(&bias.reshape((1, 1, 1))?)?
             }
-        }
+        };
+        Ok(ext.broadcast_add(&sprel.reshape((bs, 1, l, l))?)?)
     }
 }
 
@@ -211,6 +277,11 @@ impl LocalVpEncoder {
         &self.encoder
     }
 
+    /// The branch's input tokens `vp_img_embeds + LN(vpos(vp_pos_fts))` (DUET's `vp_input_embedding`).
+    pub fn input_embeds(&self, vp_img_embeds: &Tensor, vp_pos_fts: &Tensor) -> Result<Tensor> {
+        Ok((vp_img_embeds + self.vp_pos_embeddings.forward(vp_pos_fts)?)?)
+    }
+
     /// `vp_img_embeds + LN(vpos(vp_pos_fts))` through the layers.
     pub fn forward(
         &self,
@@ -220,7 +291,7 @@ impl LocalVpEncoder {
         text: &[KeyValue],
         txt_mask: &Tensor,
     ) -> Result<Tensor> {
-        let x = (vp_img_embeds + self.vp_pos_embeddings.forward(vp_pos_fts)?)?;
+        let x = self.input_embeds(vp_img_embeds, vp_pos_fts)?;
         let mask = crate::nn::extend_neg_masks(vp_masks)?;
         self.encoder.forward(&x, text, txt_mask, &mask)
     }

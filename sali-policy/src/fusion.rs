@@ -3,6 +3,8 @@
 //! Logits are a few dozen floats per step, and the scatter is data dependent, so this runs on the host
 //! in f32 in the same order as DUET's Python loop (`GlocalTextPathNavCMT.forward_navigation_per_step`).
 
+use candle_core::{DType, Tensor};
+
 use crate::error::{Result, input_err};
 
 /// The per-sample bookkeeping the fusion needs (one row of the batch).
@@ -79,6 +81,99 @@ pub fn duet_fusion(global_scores: &[f32], local_scores: &[f32], w: f32, m: Fusio
         }
     }
     Ok(FusedLogits { global_logits, local_logits, fused_logits: fused })
+}
+
+/// The three logit tensors of [`duet_fusion_tensors`].
+#[derive(Debug, Clone)]
+pub struct FusedLogitTensors {
+    /// `[B, Lg]` `global_scores * w`, -inf at visited and padding slots.
+    pub global_logits: Tensor,
+    /// `[B, Lv]` `local_scores * (1 - w)`, -inf outside stop + candidates.
+    pub local_logits: Tensor,
+    /// `[B, Lg]` action logits.
+    pub fused_logits: Tensor,
+}
+
+/// [`duet_fusion`] on tensors, differentiable in the scores and `w [B, 1]`: the training form.
+///
+/// The data-dependent scatter becomes a 0/1 matrix `M [B, Lv, Lg]` built on the host
+/// (`M[0][0]` stop; `M[j][k]` candidate j is unvisited node k; a visited candidate's column is every
+/// unvisited node without its own candidate, DUET's back-track sum), so `fused = global + local·M` with the
+/// masked local logits read as 0 — each fused logit is the same one term (or the same sum) DUET adds.
+pub fn duet_fusion_tensors(
+    global_scores: &Tensor,
+    local_scores: &Tensor,
+    w: &Tensor,
+    masks: &[FusionMasks<'_>],
+) -> Result<FusedLogitTensors> {
+    let (b, lg) = global_scores.dims2()?;
+    let (bl, lv) = local_scores.dims2()?;
+    if bl != b || masks.len() != b || w.dims() != [b, 1] {
+        return Err(input_err(
+            "fusion",
+            format!("global [{b}, {lg}], local [{bl}, {lv}], w {:?}, {} mask rows", w.dims(), masks.len()),
+        ));
+    }
+    let (mut global_valid, mut local_valid) = (vec![0u8; b * lg], vec![0u8; b * lv]);
+    let mut scatter = vec![0f32; b * lv * lg];
+    for (i, m) in masks.iter().enumerate() {
+        if m.gmap_masks.len() != lg || m.gmap_visited_masks.len() != lg || m.vp_nav_masks.len() != lv {
+            return Err(input_err("gmap_masks", format!("sample {i}: mask lengths disagree with Lg {lg} / Lv {lv}")));
+        }
+        if m.vp_cand_gmap_idx.len() > lv {
+            return Err(input_err("vp_cand_gmap_idx", format!("length {} > Lv {lv}", m.vp_cand_gmap_idx.len())));
+        }
+        let open = |k: usize| m.gmap_masks[k] && !m.gmap_visited_masks[k];
+        for k in 0..lg {
+            global_valid[i * lg + k] = u8::from(open(k));
+        }
+        for j in 0..lv {
+            local_valid[i * lv + j] = u8::from(m.vp_nav_masks[j]);
+        }
+        let at = |j: usize, k: usize| (i * lv + j) * lg + k;
+        if lg > 0 && lv > 0 {
+            scatter[at(0, 0)] = 1.0;
+        }
+        let mut has_cand = vec![false; lg];
+        let mut back_track = vec![];
+        for (j, &idx) in m.vp_cand_gmap_idx.iter().enumerate().skip(1) {
+            if idx == -2 {
+                continue;
+            }
+            if idx < 1 || idx as usize >= lg {
+                return Err(input_err("vp_cand_gmap_idx", format!("slot {j}: gmap index {idx} outside 1..{lg}")));
+            }
+            let k = idx as usize;
+            if m.gmap_visited_masks[k] {
+                back_track.push(j);
+            } else {
+                // As DUET's dict: a later candidate of the same node replaces an earlier one.
+                (0..lv).for_each(|jj| scatter[at(jj, k)] = 0.0);
+                scatter[at(j, k)] = 1.0;
+                has_cand[k] = true;
+            }
+        }
+        for k in (1..lg).filter(|&k| open(k) && !has_cand[k]) {
+            for &j in &back_track {
+                scatter[at(j, k)] = 1.0;
+            }
+        }
+    }
+    let dev = global_scores.device();
+    let global_valid = Tensor::from_vec(global_valid, (b, lg), dev)?;
+    let local_valid = Tensor::from_vec(local_valid, (b, lv), dev)?;
+    let scatter = Tensor::from_vec(scatter, (b, lv, lg), dev)?;
+    let global = global_scores.broadcast_mul(w)?;
+    // `1 - w` as one f32 rounding, like torch's `(1 - fuse_weights)`.
+    let local = local_scores.broadcast_mul(&w.affine(-1.0, 1.0)?)?;
+    let neg_inf = |shape: (usize, usize)| Tensor::full(f32::NEG_INFINITY, shape, dev);
+    let global_logits = global_valid.where_cond(&global, &neg_inf((b, lg))?)?;
+    let local_logits = local_valid.where_cond(&local, &neg_inf((b, lv))?)?;
+    let local_read = local_valid.where_cond(&local, &local.zeros_like()?)?;
+    let added = local_read.unsqueeze(1)?.matmul(&scatter)?.squeeze(1)?;
+    let fused_logits = (&global_logits + added)?;
+    debug_assert_eq!(fused_logits.dtype(), DType::F32);
+    Ok(FusedLogitTensors { global_logits, local_logits, fused_logits })
 }
 
 /// SALI's `ŝ(n) = s^r(n) + Σ_{i→n} γ s^i(i)` for one sample, in place on the raw global scores.

@@ -36,6 +36,11 @@ impl BertEmbeddings {
         self.word_embeddings.rows()
     }
 
+    /// The word table `[vocab, D]` (the MLM decoder is tied to it).
+    pub fn word_table(&self) -> &Tensor {
+        self.word_embeddings.table()
+    }
+
     /// Rows of the position table.
     pub fn max_positions(&self) -> usize {
         self.position_embeddings.rows()

@@ -8,7 +8,7 @@ use candle_core::{D, DType, Device, Tensor};
 use crate::config::Config;
 use crate::cross::{GlobalMapEncoder, LocalVpEncoder};
 use crate::error::{Result, input_err};
-use crate::fusion::{FusionMasks, duet_fusion};
+use crate::fusion::{FusedLogitTensors, FusionMasks, duet_fusion, duet_fusion_tensors};
 use crate::language::{BertEmbeddings, LanguageEncoder, ids_u32};
 use crate::nn::{ClsPrediction, KeyValue, extend_neg_masks};
 use crate::panorama::{ImageEmbeddings, PanoramaInputs, PanoramaOutputs, check_finite, dims3};
@@ -192,6 +192,48 @@ impl GlocalTextPathNavCMT {
         let vp_embeds = self.encode_local(text, inp)?;
         let global_scores = self.global_scores(&gmap_embeds)?;
         self.finish(&host, gmap_embeds, vp_embeds, global_scores, inp)
+    }
+
+    /// Mode `navigation` with every output a tensor of the autograd graph: the training form (DUET's
+    /// rollout keeps the graph; the IL loss back-propagates through it). The encoders are the ones
+    /// [`Self::forward_navigation`] runs; the heads, masking and fusion are differentiable tensor ops
+    /// ([`duet_fusion_tensors`]) instead of the host loop.
+    pub fn forward_navigation_tensors(&self, text: &TextContext, inp: &NavigationInputs) -> Result<NavigationOutputs> {
+        let host = self.check_navigation(text, inp)?;
+        let tokens = self.global_tokens(inp)?;
+        let visn_mask = self.global_encoder.visn_mask(&inp.gmap_masks, &inp.gmap_pair_dists)?;
+        let gmap_embeds = self.encode_global(text, &tokens, &visn_mask)?;
+        let vp_embeds = self.encode_local(text, inp)?;
+        let fuse_weights = crate::pretrain::fuse_weights(self.sap_fuse_linear.as_ref(), &gmap_embeds, &vp_embeds)?;
+        let global_scores = self.global_sap_head.forward(&gmap_embeds)?;
+        let local_scores = self.local_sap_head.forward(&vp_embeds)?;
+        let masks: Vec<FusionMasks> = (0..host.gmap_masks.len())
+            .map(|i| FusionMasks {
+                gmap_masks: &host.gmap_masks[i],
+                gmap_visited_masks: &host.gmap_visited[i],
+                vp_nav_masks: &host.vp_nav[i],
+                vp_cand_gmap_idx: &host.cand_idx[i],
+            })
+            .collect();
+        let FusedLogitTensors { global_logits, local_logits, fused_logits } =
+            duet_fusion_tensors(&global_scores, &local_scores, &fuse_weights, &masks)?;
+        let obj_logits = match (&self.og_head, &inp.vp_obj_masks) {
+            (Some(head), Some(masks)) => {
+                let scores = head.forward(&vp_embeds)?;
+                let neg_inf = Tensor::full(f32::NEG_INFINITY, scores.dims(), scores.device())?;
+                Some(masks.to_dtype(DType::U8)?.where_cond(&scores, &neg_inf)?)
+            }
+            _ => None,
+        };
+        Ok(NavigationOutputs {
+            gmap_embeds,
+            vp_embeds,
+            fuse_weights,
+            global_logits,
+            local_logits,
+            fused_logits,
+            obj_logits,
+        })
     }
 
     /// Validate navigation inputs and copy the masks to the host.

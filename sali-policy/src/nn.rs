@@ -7,12 +7,14 @@ use candle_core::{CpuStorage, CustomOp1, D, DType, Layout, Shape, Tensor};
 
 use crate::error::{Result, input_err};
 use crate::kernel;
-use crate::weights::{Init, Vb};
+use crate::weights::{Backend, Init, Vb};
 
 /// `y = x W^T + b` with PyTorch's `[out, in]` weight layout.
 ///
-/// f32 weights on the CPU are repacked once at load for [`kernel::PackedLinear`] (the dense copy is
-/// dropped); other devices and dtypes keep the tensor and use candle's matmul.
+/// Under [`Backend::Kernels`], f32 weights on the CPU are repacked once at load for
+/// [`kernel::PackedLinear`] (the dense copy is dropped); other devices and dtypes keep the tensor and use
+/// candle's matmul. Under [`Backend::Autograd`] the weights stay the loaded variables and every call is
+/// candle ops, so gradients reach them.
 #[derive(Debug, Clone)]
 pub struct Linear {
     weight: LinearWeight,
@@ -24,6 +26,8 @@ enum LinearWeight {
     Dense { weight: Tensor, bias: Tensor },
     /// Both repacked for the CPU kernel.
     Packed(kernel::PackedLinear),
+    /// Trainable `weight [out, in]` and `bias [out]`: candle ops only (all with a backward pass).
+    Autograd { weight: Tensor, bias: Tensor },
 }
 
 impl Linear {
@@ -31,14 +35,16 @@ impl Linear {
     pub fn load(vb: Vb, in_dim: usize, out_dim: usize) -> Result<Self> {
         let weight = vb.get(&[out_dim, in_dim], "weight", Init::Normal)?;
         let bias = vb.get(&[out_dim], "bias", Init::Zeros)?;
-        Self::from_parts(weight, bias)
+        Self::from_parts(weight, bias, vb.backend())
     }
 
     /// Build from `weight [out, in]` and `bias [out]` already loaded (the pano encoder's `in_proj_*`,
     /// the stacked q/k/v of [`Attention::load_self`]).
-    pub fn from_parts(weight: Tensor, bias: Tensor) -> Result<Self> {
+    pub fn from_parts(weight: Tensor, bias: Tensor, backend: Backend) -> Result<Self> {
         let packable = [&weight, &bias].iter().all(|t| t.dtype() == DType::F32 && t.device().is_cpu());
-        let weight = if packable {
+        let weight = if backend == Backend::Autograd {
+            LinearWeight::Autograd { weight, bias }
+        } else if packable {
             let in_dim = weight.dim(1)?;
             let w = weight.flatten_all()?.to_vec1::<f32>()?;
             let b = bias.to_vec1::<f32>()?;
@@ -79,6 +85,13 @@ impl Linear {
                     kernel::Activation::GeluErf => gelu(&y)?,
                 }
             }
+            LinearWeight::Autograd { weight, bias } => {
+                let y = x2.matmul(&weight.t()?)?.broadcast_add(bias)?;
+                match act {
+                    kernel::Activation::Identity => y,
+                    kernel::Activation::GeluErf => y.gelu_erf()?,
+                }
+            }
         };
         // `[rows, out]` back to the input's leading dims.
         let mut out_dims = dims.to_vec();
@@ -92,8 +105,9 @@ impl Linear {
 /// LayerNorm over the last dim with biased variance, computed in two passes.
 ///
 /// candle's fused CPU kernel uses `E[x^2] - E[x]^2`, which loses precision against PyTorch; two passes
-/// keep the port within 1e-6 of DUET. On the CPU in f32 the whole norm is one pass over memory
-/// ([`LayerNormF32`]) instead of ten candle ops, each with its own allocation and thread hand-off.
+/// keep the port within 1e-6 of DUET. Under [`Backend::Kernels`] on the CPU in f32 the whole norm is one
+/// pass over memory ([`LayerNormF32`]) instead of ten candle ops, each with its own allocation and thread
+/// hand-off; under [`Backend::Autograd`] it is the (differentiable) candle ops.
 #[derive(Debug, Clone)]
 pub struct LayerNorm {
     weight: Tensor,
@@ -107,7 +121,8 @@ impl LayerNorm {
     pub fn load(vb: Vb, dim: usize, eps: f64) -> Result<Self> {
         let weight = vb.get(&[dim], "weight", Init::Ones)?;
         let bias = vb.get(&[dim], "bias", Init::Zeros)?;
-        let fused = if [&weight, &bias].iter().all(|t| t.dtype() == DType::F32 && t.device().is_cpu()) {
+        let packable = [&weight, &bias].iter().all(|t| t.dtype() == DType::F32 && t.device().is_cpu());
+        let fused = if packable && vb.backend() == Backend::Kernels {
             Some(LayerNormF32 { weight: weight.to_vec1::<f32>()?.into(), bias: bias.to_vec1::<f32>()?.into(), eps })
         } else {
             None
@@ -224,6 +239,11 @@ impl Embedding {
         self.rows
     }
 
+    /// The table `[rows, dim]` (tied decoders read it).
+    pub fn table(&self) -> &Tensor {
+        &self.table
+    }
+
     /// One row, `[dim]`.
     pub fn row(&self, id: usize) -> Result<Tensor> {
         Ok(self.table.get(id)?)
@@ -254,9 +274,19 @@ pub fn split_fused_heads(qkv: &Tensor, part: usize, heads: usize) -> Result<Tens
 /// `softmax(q k^T * scale + mask) v`, merged back to `[B, Lq, D]`.
 ///
 /// `q`, `k`, `v` are `[B, H, L, dh]`; `mask` is additive and broadcasts to `[B, H, Lq, Lk]`.
-/// f32 on the CPU runs [`crate::attention::attend_f32`]; other devices and dtypes use candle's ops.
-pub fn attend(q: &Tensor, k: &Tensor, v: &Tensor, mask: Option<&Tensor>, scale: f64) -> Result<Tensor> {
-    if let Some(ctx) = crate::attention::attend_f32(q, k, v, mask, scale)? {
+/// Under [`Backend::Kernels`], f32 on the CPU runs [`crate::attention::attend_f32`]; other devices and
+/// dtypes, and [`Backend::Autograd`], use candle's (differentiable) ops.
+pub fn attend(
+    q: &Tensor,
+    k: &Tensor,
+    v: &Tensor,
+    mask: Option<&Tensor>,
+    scale: f64,
+    backend: Backend,
+) -> Result<Tensor> {
+    if backend == Backend::Kernels
+        && let Some(ctx) = crate::attention::attend_f32(q, k, v, mask, scale)?
+    {
         return Ok(ctx);
     }
     let (q, k, v) = (q.contiguous()?, k.contiguous()?, v.contiguous()?);
@@ -264,10 +294,29 @@ pub fn attend(q: &Tensor, k: &Tensor, v: &Tensor, mask: Option<&Tensor>, scale: 
     if let Some(mask) = mask {
         scores = scores.broadcast_add(mask)?;
     }
-    let probs = candle_nn::ops::softmax_last_dim(&scores)?;
+    let probs = match backend {
+        Backend::Kernels => candle_nn::ops::softmax_last_dim(&scores)?,
+        Backend::Autograd => softmax(&scores)?,
+    };
     let ctx = probs.matmul(&v)?;
     let (b, h, l, dh) = ctx.dims4()?;
     Ok(ctx.transpose(1, 2)?.contiguous()?.reshape((b, l, h * dh))?)
+}
+
+/// Differentiable softmax over the last dim. The row max is detached: it only shifts the exponent
+/// (the gradient through it is zero in exact arithmetic) and candle's `max` backward would add noise.
+pub fn softmax(x: &Tensor) -> Result<Tensor> {
+    let max = x.max_keepdim(D::Minus1)?.detach();
+    let e = x.broadcast_sub(&max)?.exp()?;
+    Ok(e.broadcast_div(&e.sum_keepdim(D::Minus1)?)?)
+}
+
+/// `log_softmax` over the last dim (differentiable; the max is detached as in [`softmax`]).
+pub fn log_softmax(x: &Tensor) -> Result<Tensor> {
+    let max = x.max_keepdim(D::Minus1)?.detach();
+    let shifted = x.broadcast_sub(&max)?;
+    let lse = shifted.exp()?.sum_keepdim(D::Minus1)?.log()?;
+    Ok(shifted.broadcast_sub(&lse)?)
 }
 
 /// Keys and values of one attention layer, split into heads (the per-episode text cache).
@@ -285,6 +334,7 @@ pub struct Attention {
     proj: Projections,
     heads: usize,
     scale: f64,
+    backend: Backend,
 }
 
 /// Cross-attention keeps the three projections apart (keys and values come from another input);
@@ -303,7 +353,7 @@ impl Attention {
             key: Linear::load(vb.pp("key"), ctx_dim, hidden)?,
             value: Linear::load(vb.pp("value"), ctx_dim, hidden)?,
         };
-        Ok(Self { proj, heads, scale: 1.0 / ((hidden / heads) as f64).sqrt() })
+        Ok(Self { proj, heads, scale: 1.0 / ((hidden / heads) as f64).sqrt(), backend: vb.backend() })
     }
 
     /// Load the same keys for self-attention, stacked into one projection (same numbers: each output
@@ -314,8 +364,10 @@ impl Attention {
             Ok((vb.get(&[hidden, hidden], "weight", Init::Normal)?, vb.get(&[hidden], "bias", Init::Zeros)?))
         };
         let ((wq, bq), (wk, bk), (wv, bv)) = (part("query")?, part("key")?, part("value")?);
-        let qkv = Linear::from_parts(Tensor::cat(&[wq, wk, wv], 0)?, Tensor::cat(&[bq, bk, bv], 0)?)?;
-        Ok(Self { proj: Projections::Fused(qkv), heads, scale: 1.0 / ((hidden / heads) as f64).sqrt() })
+        // Under autograd the concatenation is itself an op, so the gradient splits back into the three keys.
+        let backend = vb.backend();
+        let qkv = Linear::from_parts(Tensor::cat(&[wq, wk, wv], 0)?, Tensor::cat(&[bq, bk, bv], 0)?, backend)?;
+        Ok(Self { proj: Projections::Fused(qkv), heads, scale: 1.0 / ((hidden / heads) as f64).sqrt(), backend })
     }
 
     /// Project a context once (cacheable when the context is fixed).
@@ -341,7 +393,7 @@ impl Attention {
             Projections::Separate { query, .. } => split_heads(&query.forward(x)?, self.heads)?,
             Projections::Fused(qkv) => split_fused_heads(&qkv.forward(x)?, 0, self.heads)?,
         };
-        attend(&q, &kv.key, &kv.value, mask, self.scale)
+        attend(&q, &kv.key, &kv.value, mask, self.scale, self.backend)
     }
 
     /// Attend from `x` to `ctx`.
@@ -357,7 +409,7 @@ impl Attention {
             Projections::Fused(qkv) => {
                 let qkv = qkv.forward(x)?;
                 let [q, k, v] = [0, 1, 2].map(|part| split_fused_heads(&qkv, part, self.heads));
-                attend(&q?, &k?, &v?, mask, self.scale)
+                attend(&q?, &k?, &v?, mask, self.scale, self.backend)
             }
         }
     }
@@ -523,7 +575,7 @@ mod tests {
         )
         .expect("w");
         let b = Tensor::from_vec((0..20).map(|i| i as f32 * 0.1 - 1.0).collect::<Vec<_>>(), 20, &dev).expect("b");
-        let lin = Linear::from_parts(w, b).expect("linear");
+        let lin = Linear::from_parts(w, b, Backend::Kernels).expect("linear");
         let x =
             Tensor::from_vec((0..210).map(|i| ((i * 13) % 17) as f32 * 0.1 - 0.8).collect::<Vec<_>>(), (7, 30), &dev)
                 .expect("x");
@@ -563,7 +615,7 @@ mod tests {
         let dev = Device::Cpu;
         let w = Tensor::from_vec((0..12).map(|i| i as f32 * 0.25 - 1.0).collect::<Vec<_>>(), (3, 4), &dev).expect("w");
         let b = Tensor::new(&[0.5f32, -1.0, 2.0], &dev).expect("b");
-        let lin = Linear::from_parts(w, b).expect("linear");
+        let lin = Linear::from_parts(w, b, Backend::Kernels).expect("linear");
         let x =
             Tensor::from_vec((0..80).map(|i| (i % 7) as f32 - 3.0).collect::<Vec<_>>(), (1, 20, 4), &dev).expect("x");
         let big = lin.forward(&x).and_then(|t| Ok(t.to_vec3::<f32>()?)).expect("20 rows");

@@ -47,6 +47,7 @@ struct PanoLayer {
     norm1: LayerNorm,
     norm2: LayerNorm,
     heads: usize,
+    backend: crate::weights::Backend,
 }
 
 impl PanoLayer {
@@ -57,13 +58,14 @@ impl PanoLayer {
         let b = att.get(&[3 * d], "in_proj_bias", Init::Zeros)?;
         let eps = cfg.pano_layer_norm_eps;
         Ok(Self {
-            in_proj: Linear::from_parts(w, b)?,
+            in_proj: Linear::from_parts(w, b, vb.backend())?,
             out_proj: Linear::load(att.pp("out_proj"), d, d)?,
             linear1: Linear::load(vb.pp("linear1"), d, cfg.intermediate_size)?,
             linear2: Linear::load(vb.pp("linear2"), cfg.intermediate_size, d)?,
             norm1: LayerNorm::load(vb.pp("norm1"), d, eps)?,
             norm2: LayerNorm::load(vb.pp("norm2"), d, eps)?,
             heads: cfg.num_attention_heads,
+            backend: vb.backend(),
         })
     }
 
@@ -74,7 +76,7 @@ impl PanoLayer {
         let [q, k, v] = [0, 1, 2].map(|part| split_fused_heads(&qkv, part, self.heads));
         let (q, k, v) = (q?, k?, v?);
         let scale = 1.0 / ((q.dim(3)?) as f64).sqrt();
-        let a = attend(&q, &k, &v, Some(key_padding), scale)?;
+        let a = attend(&q, &k, &v, Some(key_padding), scale, self.backend)?;
         let x = (x + self.out_proj.forward(&a)?)?;
         let h = self.norm2.forward(&x)?;
         let h = self.linear2.forward(&self.linear1.forward_gelu(&h)?)?;

@@ -8,7 +8,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
 use candle_core::safetensors::MmapedSafetensors;
-use candle_core::{Device, Tensor};
+use candle_core::{Device, Tensor, Var};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -25,9 +25,22 @@ pub enum Init {
     Zeros,
 }
 
+/// How the modules built from a [`Weights`] compute: chosen by how the weights were loaded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backend {
+    /// Inference: f32 CPU `Linear`s, attention, LayerNorm and GELU run the crate's packed kernels
+    /// (candle custom ops without a backward pass); other devices and dtypes use candle's ops.
+    Kernels,
+    /// Training: every module runs on differentiable candle ops over [`Var`] weights, so
+    /// `loss.backward()` reaches every parameter the loss depends on.
+    Autograd,
+}
+
 enum Source {
     Mmap(Box<MmapedSafetensors>, PathBuf),
     Map(HashMap<String, Tensor>),
+    /// Trainable parameters: every `get` hands out the variable itself (gradients flow into it).
+    Vars(HashMap<String, Var>),
     Random {
         rng: Box<RefCell<ChaCha8Rng>>,
         std: f32,
@@ -48,6 +61,7 @@ impl std::fmt::Debug for Weights {
         let kind = match &self.source {
             Source::Mmap(_, p) => format!("mmap {}", p.display()),
             Source::Map(m) => format!("map of {} tensors", m.len()),
+            Source::Vars(m) => format!("{} trainable variables", m.len()),
             Source::Random { std, .. } => format!("random (std {std})"),
             Source::Shapes => "shapes only".to_string(),
         };
@@ -75,6 +89,47 @@ impl Weights {
     /// Weights held in memory (tests, the converter, `VarMap`s).
     pub fn from_tensors(tensors: HashMap<String, Tensor>, device: &Device) -> Self {
         Self::new(Source::Map(tensors), device)
+    }
+
+    /// Trainable weights: every tensor of a safetensors file becomes a [`Var`], and the model built
+    /// from them runs on [`Backend::Autograd`].
+    pub fn trainable_from_safetensors(path: &Path, device: &Device) -> Result<Self> {
+        if !path.is_file() {
+            return Err(PolicyError::Io {
+                path: path.to_path_buf(),
+                source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
+            });
+        }
+        let tensors = candle_core::safetensors::load(path, device)
+            .map_err(|e| PolicyError::Safetensors { path: path.to_path_buf(), message: e.to_string() })?;
+        let vars = tensors
+            .into_iter()
+            .map(|(k, t)| Ok((k, Var::from_tensor(&t)?)))
+            .collect::<candle_core::Result<HashMap<_, _>>>()?;
+        Ok(Self::from_vars(vars, device))
+    }
+
+    /// Trainable weights from variables (e.g. the contents of a `candle_nn::VarMap`): the model runs on
+    /// [`Backend::Autograd`] and shares the variables, so an optimiser over them trains it.
+    pub fn from_vars(vars: HashMap<String, Var>, device: &Device) -> Self {
+        Self::new(Source::Vars(vars), device)
+    }
+
+    /// The trainable variables by key (empty unless built by [`Weights::from_vars`] or
+    /// [`Weights::trainable_from_safetensors`]).
+    pub fn vars(&self) -> BTreeMap<String, Var> {
+        match &self.source {
+            Source::Vars(m) => m.iter().map(|(k, v)| (k.clone(), v.clone())).collect(),
+            _ => BTreeMap::new(),
+        }
+    }
+
+    /// How modules loaded from these weights compute.
+    pub fn backend(&self) -> Backend {
+        match self.source {
+            Source::Vars(_) => Backend::Autograd,
+            _ => Backend::Kernels,
+        }
     }
 
     /// Seeded random weights of whatever shapes the model asks for (benchmarks, fusion tests).
@@ -115,6 +170,7 @@ impl Weights {
         let mut names: Vec<String> = match &self.source {
             Source::Mmap(st, _) => st.tensors().into_iter().map(|(n, _)| n).collect(),
             Source::Map(m) => m.keys().cloned().collect(),
+            Source::Vars(m) => m.keys().cloned().collect(),
             Source::Random { .. } | Source::Shapes => vec![],
         };
         names.retain(|n| !used.contains_key(n));
@@ -142,6 +198,11 @@ impl Weights {
                 let t = m.get(key).ok_or_else(|| PolicyError::MissingWeight { key: key.into() })?;
                 check_meta(key, shape, t.dims(), format!("{:?}", t.dtype()), "F32")?;
                 t.to_device(&self.device)?
+            }
+            Source::Vars(m) => {
+                let v = m.get(key).ok_or_else(|| PolicyError::MissingWeight { key: key.into() })?;
+                check_meta(key, shape, v.dims(), format!("{:?}", v.dtype()), "F32")?;
+                v.as_tensor().clone()
             }
             Source::Random { rng, std } => {
                 let n: usize = shape.iter().product();
@@ -206,6 +267,11 @@ impl<'a> Vb<'a> {
     /// The device of the underlying weights.
     pub fn device(&self) -> &Device {
         self.weights.device()
+    }
+
+    /// How modules loaded from here compute.
+    pub fn backend(&self) -> Backend {
+        self.weights.backend()
     }
 }
 

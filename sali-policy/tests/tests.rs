@@ -6,3 +6,4 @@ mod loading;
 mod parity;
 mod sali;
 mod tokenizer;
+mod train;
