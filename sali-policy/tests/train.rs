@@ -13,6 +13,10 @@ use sali_policy::{Config, GlocalTextPathNavCMT, NavigationInputs, PanoramaInputs
 
 use crate::common::shared;
 
+fn summary(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).expect("summary.json")).expect("JSON")
+}
+
 /// The README's tolerances (4x above the measured f64-vs-f32 drift, below a tanh-GELU's effect).
 const LOSS_ATOL: f32 = 2e-6;
 const GRAD_REL: f32 = 1e-4;
@@ -97,6 +101,54 @@ impl Report {
         }
     }
 
+    /// The L2 norm of every parameter's gradient against `summary.json` (`null` = DUET computed none): this
+    /// covers the parameters whose gradients were not saved, and which ones get a gradient at all.
+    fn grad_norms(
+        &mut self,
+        norms: &serde_json::Map<String, serde_json::Value>,
+        grads: &GradStore,
+        vars: &BTreeMap<String, Var>,
+    ) {
+        let (mut compared, mut none, mut zero, mut worst) = (0, 0, 0, 0f64);
+        for (key, norm) in norms {
+            let Some(var) = vars.get(key) else {
+                self.failures.push(format!("grad_norms: no variable {key}"));
+                continue;
+            };
+            let ours = grads.get(var.as_tensor()).map(|g| {
+                g.sqr().unwrap().sum_all().unwrap().to_dtype(DType::F64).unwrap().to_scalar::<f64>().unwrap().sqrt()
+            });
+            match (norm.as_f64(), ours) {
+                (None, None) => none += 1,
+                (None, Some(n)) => self.failures.push(format!("{key}: DUET has no gradient, ours has norm {n:.3e}")),
+                (Some(r), None) => self.failures.push(format!("{key}: no gradient, DUET's norm {r:.3e}")),
+                (Some(r), Some(n)) => {
+                    compared += 1;
+                    let d = (n - r).abs();
+                    // Gradients that are zero in exact arithmetic (attention key biases, sprel_linear.bias, a
+                    // bias that shifts a whole softmax row) are f32 noise on both sides (1e-10 .. 6e-8 here):
+                    // the README's absolute check of sprel_linear.bias applies to them.
+                    if r <= f64::from(ZERO_GRAD_ATOL) {
+                        zero += 1;
+                        if n > f64::from(ZERO_GRAD_ATOL) {
+                            self.failures.push(format!("{key}: norm {n:.3e}, DUET's {r:.3e} is numerically zero"));
+                        }
+                    } else {
+                        worst = worst.max(d / r.max(f64::MIN_POSITIVE));
+                        if d > f64::from(GRAD_REL) * r {
+                            self.failures.push(format!("{key}: norm {n:.6e} vs DUET {r:.6e}"));
+                        }
+                    }
+                }
+            }
+        }
+        let _ = writeln!(
+            self.lines,
+            "  grad_norms: {compared} compared (worst rel {worst:.2e}; {zero} numerically zero, |g| <= 1e-6 on both \
+             sides), {none} without gradient in both"
+        );
+    }
+
     fn finish(self, run: &str) {
         println!("{run}: worst gradient diff / max|g| {:.2e}\n{}", self.worst_grad_rel, self.lines);
         assert!(self.failures.is_empty(), "{run}: {}\n{}", self.failures.join("; "), self.lines);
@@ -139,6 +191,8 @@ fn pretrain_run(run: &str) {
     }
     let grads = out.loss.backward().expect("backward");
     report.grads(&reference, &grad_names(&reference, names.into_iter()), &grads, &weights.vars());
+    let norms = summary(&dir)["pretrain"][run]["grad_norms"].as_object().cloned().expect("grad_norms");
+    report.grad_norms(&norms, &grads, &weights.vars());
     report.finish(run);
 }
 
@@ -310,5 +364,7 @@ fn imitation_rollout_matches_duet() {
     let names = grad_names(&reference, tensor_names(&out_path).into_iter());
     assert_eq!(names.len(), 26, "the README lists 26 IL gradients");
     report.grads(&reference, &names, &grads, &weights.vars());
+    let norms = summary(&dir)["finetune_il"]["grad_norms"].as_object().cloned().expect("grad_norms");
+    report.grad_norms(&norms, &grads, &weights.vars());
     report.finish("il");
 }
