@@ -249,6 +249,39 @@ mod tests {
     }
 
     #[test]
+    fn tensor_fusion_gives_the_host_fusion() {
+        use candle_core::{Device, Tensor};
+        // Sample 0: the hand case (back-track through A for C). Sample 1: no visited candidate, so a
+        // node without its own candidate gets + 0; a second candidate of node 2 replaces the first.
+        let dev = Device::Cpu;
+        let g = [[1.0f32, 2.0, 3.0, 4.0, 9.0], [0.5, -1.0, 2.0, 3.0, 4.0]];
+        let l = [[10.0f32, 20.0, 30.0, 40.0], [1.0, 2.0, 3.0, -4.0]];
+        let w = [0.25f32, 0.7];
+        let m0 = FusionMasks {
+            gmap_masks: &[true, true, true, true, false],
+            gmap_visited_masks: &[false, true, false, false, false],
+            vp_nav_masks: &[true, true, true, false],
+            vp_cand_gmap_idx: &[-1, 1, 2],
+        };
+        let m1 = FusionMasks {
+            gmap_masks: &[true, true, true, true, true],
+            gmap_visited_masks: &[false, true, false, false, false],
+            vp_nav_masks: &[true, true, true, true],
+            vp_cand_gmap_idx: &[-1, 2, 2, 3],
+        };
+        let t = |rows: &[[f32; 5]; 2]| Tensor::from_vec(rows.concat(), (2, 5), &dev).unwrap();
+        let lt = Tensor::from_vec(l.concat(), (2, 4), &dev).unwrap();
+        let wt = Tensor::from_vec(w.to_vec(), (2, 1), &dev).unwrap();
+        let out = duet_fusion_tensors(&t(&g), &lt, &wt, &[m0, m1]).expect("tensor fusion");
+        for (i, m) in [m0, m1].into_iter().enumerate() {
+            let host = duet_fusion(&g[i], &l[i], w[i], m).expect("host fusion");
+            assert_eq!(out.global_logits.get(i).unwrap().to_vec1::<f32>().unwrap(), host.global_logits);
+            assert_eq!(out.local_logits.get(i).unwrap().to_vec1::<f32>().unwrap(), host.local_logits);
+            assert_eq!(out.fused_logits.get(i).unwrap().to_vec1::<f32>().unwrap(), host.fused_logits, "sample {i}");
+        }
+    }
+
+    #[test]
     fn duet_fusion_rejects_bad_index() {
         let m = FusionMasks {
             gmap_masks: &[true, true],

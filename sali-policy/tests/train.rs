@@ -258,10 +258,32 @@ fn gmap_slot(src: &serde_json::Value, i: usize, panos: &[(Tensor, Vec<Vec<u8>>)]
 
 /// DUET's teacher-forced IL rollout replayed from the recorded per-step inputs, with no environment:
 /// `ml_loss = Σ_t CE_sum(fused_t, target_t) · 0.2 / B`, gradients through every step (no detach).
+/// Whether the replay keeps the gmap node embeddings in the graph (DUET) or detaches them (a bug).
+#[derive(Clone, Copy, PartialEq)]
+enum Nodes {
+    Attached,
+    Detached,
+}
+
 #[test]
 fn imitation_rollout_matches_duet() {
-    let Some(dir) = shared("reference/duet-train-small") else { return };
-    let Some(small) = shared("reference/duet-small") else { return };
+    if let Some(report) = imitation_run(Nodes::Attached) {
+        report.finish("il");
+    }
+}
+
+/// The README's "node embeddings detached" bug must fail the gradient check (the loss itself is unchanged).
+#[test]
+fn detached_node_embeddings_fail_the_imitation_gradients() {
+    let Some(report) = imitation_run(Nodes::Detached) else { return };
+    println!("{}", report.lines);
+    assert!(report.failures.iter().any(|f| f.contains("pano_encoder")), "detach went unnoticed: {:?}", report.failures);
+    assert!(!report.failures.iter().any(|f| f.starts_with("ml_loss")), "{:?}", report.failures);
+}
+
+fn imitation_run(nodes: Nodes) -> Option<Report> {
+    let dir = shared("reference/duet-train-small")?;
+    let small = shared("reference/duet-small")?;
     let cfg = Config::from_file(&small.join("config.json")).expect("config");
     // The fine-tuning state dict DUET derived from this folder's weights equals duet-small's (README).
     let weights = Weights::trainable_from_safetensors(&small.join("weights.safetensors"), &Device::Cpu).expect("w");
@@ -311,7 +333,10 @@ fn imitation_rollout_matches_duet() {
                 Tensor::stack(&rows, 0).unwrap()
             })
             .collect();
-        let gmap_img_embeds = Tensor::stack(&gmap_img, 0).unwrap();
+        let mut gmap_img_embeds = Tensor::stack(&gmap_img, 0).unwrap();
+        if nodes == Nodes::Detached {
+            gmap_img_embeds = gmap_img_embeds.detach();
+        }
         report.value(&format!("{p}gmap_img_embeds"), &gmap_img_embeds, r("gmap_img_embeds"), ACT_ATOL);
         let zeros = Tensor::zeros((b, 1, d), DType::F32, &Device::Cpu).unwrap();
         let vp_img_embeds = Tensor::cat(&[&zeros, &pano.pano_embeds], 1).unwrap();
@@ -366,5 +391,5 @@ fn imitation_rollout_matches_duet() {
     report.grads(&reference, &names, &grads, &weights.vars());
     let norms = summary(&dir)["finetune_il"]["grad_norms"].as_object().cloned().expect("grad_norms");
     report.grad_norms(&norms, &grads, &weights.vars());
-    report.finish("il");
+    Some(report)
 }
