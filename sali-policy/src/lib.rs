@@ -3,7 +3,10 @@
 //! The crate runs DUET's `GlocalTextPathNavCMT` (language, panorama and navigation modes) from weights
 //! under DUET's own key names, reproducing PyTorch's numbers, and adds SALI's imagination nodes to the
 //! global branch with γ-weighted score fusion (paper §3.1.2). It does not build the graph-side inputs
-//! (that is `sali-graph`) and does no training.
+//! (that is `sali-graph`). Weights loaded as `candle_core::Var`s ([`Weights::trainable_from_safetensors`],
+//! [`Weights::from_vars`]) run the same modules on differentiable candle ops ([`Backend::Autograd`]);
+//! [`pretrain`] holds DUET's pre-training heads and losses and the imitation loss. Training loops live
+//! elsewhere.
 //!
 //! ```
 //! use candle_core::Device;

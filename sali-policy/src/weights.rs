@@ -115,6 +115,12 @@ impl Weights {
         Self::new(Source::Vars(vars), device)
     }
 
+    /// Trainable weights sharing the variables of a `candle_nn::VarMap` (what candle's optimisers step).
+    pub fn from_varmap(varmap: &candle_nn::VarMap, device: &Device) -> Self {
+        let vars = varmap.data().lock().map(|m| m.clone()).unwrap_or_else(|poisoned| poisoned.into_inner().clone());
+        Self::from_vars(vars, device)
+    }
+
     /// The trainable variables by key (empty unless built by [`Weights::from_vars`] or
     /// [`Weights::trainable_from_safetensors`]).
     pub fn vars(&self) -> BTreeMap<String, Var> {
