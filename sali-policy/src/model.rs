@@ -12,7 +12,7 @@ use crate::fusion::{FusedLogitTensors, FusionMasks, duet_fusion, duet_fusion_ten
 use crate::language::{BertEmbeddings, LanguageEncoder, ids_u32};
 use crate::nn::{ClsPrediction, KeyValue, extend_neg_masks};
 use crate::panorama::{ImageEmbeddings, PanoramaInputs, PanoramaOutputs, check_finite, dims3};
-use crate::weights::{Vb, Weights};
+use crate::weights::{Backend, Vb, Weights};
 
 /// Mode `language` output plus the per-episode cache of text keys/values of all cross-attention layers.
 #[derive(Debug, Clone)]
@@ -104,6 +104,7 @@ pub struct GlocalTextPathNavCMT {
     sap_fuse_linear: Option<ClsPrediction>,
     og_head: Option<ClsPrediction>,
     cfg: Config,
+    backend: Backend,
 }
 
 impl GlocalTextPathNavCMT {
@@ -126,6 +127,7 @@ impl GlocalTextPathNavCMT {
             },
             og_head: if cfg.has_objects() { Some(ClsPrediction::load(vb.pp("og_head"), d, d, eps)?) } else { None },
             cfg: cfg.clone(),
+            backend: vb.backend(),
         })
     }
 
@@ -183,8 +185,18 @@ impl GlocalTextPathNavCMT {
         self.img_embeddings.forward(inp, &pano_type)
     }
 
-    /// Mode `navigation`: both branches, the heads and DUET's dynamic fusion.
+    /// How the model computes (from how its weights were loaded).
+    pub fn backend(&self) -> Backend {
+        self.backend
+    }
+
+    /// Mode `navigation`: both branches, the heads and DUET's dynamic fusion. Under [`Backend::Autograd`]
+    /// this is [`Self::forward_navigation_tensors`] (outputs in the autograd graph); otherwise the fusion runs
+    /// on the host in DUET's loop order.
     pub fn forward_navigation(&self, text: &TextContext, inp: &NavigationInputs) -> Result<NavigationOutputs> {
+        if self.backend == Backend::Autograd {
+            return self.forward_navigation_tensors(text, inp);
+        }
         let host = self.check_navigation(text, inp)?;
         let tokens = self.global_tokens(inp)?;
         let visn_mask = self.global_encoder.visn_mask(&inp.gmap_masks, &inp.gmap_pair_dists)?;

@@ -142,6 +142,15 @@ impl SaliPolicy {
         imag: Option<&ImaginationInputs>,
     ) -> Result<SaliOutputs> {
         let imag = match imag {
+            // The imagination fusion runs on the host; under autograd it would silently cut the graph.
+            Some(im)
+                if im.imag_img_embeds.dims().get(1).copied().unwrap_or(0) > 0
+                    && self.duet.backend() == crate::weights::Backend::Autograd =>
+            {
+                return Err(crate::error::PolicyError::Config(
+                    "SALI's imagination fusion has no autograd form yet (train DUET's navigation alone)".into(),
+                ));
+            }
             Some(im) if im.imag_img_embeds.dims().get(1).copied().unwrap_or(0) > 0 => im,
             _ => {
                 return Ok(SaliOutputs {

@@ -368,7 +368,7 @@ fn imitation_run(nodes: Nodes) -> Option<Report> {
             vp_obj_masks: None,
             vp_cand_gmap_idx: Tensor::from_vec(idx, (b, lc), &Device::Cpu).unwrap(),
         };
-        let out = model.forward_navigation_tensors(&text, &inp).expect("navigation");
+        let out = model.forward_navigation(&text, &inp).expect("navigation"); // autograd: the tensor form
         for (name, ours) in [
             ("gmap_embeds", &out.gmap_embeds),
             ("vp_embeds", &out.vp_embeds),
