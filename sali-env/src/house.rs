@@ -297,7 +297,12 @@ impl House {
     /// Read and validate `houses/<scan>.json`.
     pub fn load(path: &Path) -> Result<Self> {
         let bytes = read_file(path)?;
-        let house: House = serde_json::from_slice(&bytes).map_err(|e| EnvError::json(path, &e))?;
+        Self::from_json_bytes(path, &bytes)
+    }
+
+    /// Parse and validate the bytes of a house JSON (`path` names it in errors).
+    pub fn from_json_bytes(path: &Path, bytes: &[u8]) -> Result<Self> {
+        let house: House = serde_json::from_slice(bytes).map_err(|e| EnvError::json(path, &e))?;
         house.validate()?;
         Ok(house)
     }

@@ -42,5 +42,5 @@ pub mod stats;
 pub mod stream;
 pub mod world;
 
-pub use error::{EnvError, Result};
+pub use error::{EnvError, Result, write_atomically};
 pub use house::{House, HouseConfig};

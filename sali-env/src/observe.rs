@@ -128,11 +128,28 @@ fn image_error(path: &Path, message: impl Into<String>) -> EnvError {
     EnvError::Image { path: path.to_owned(), message: message.into() }
 }
 
-fn open_image(path: &Path) -> Result<image::DynamicImage> {
+/// The most pixels one byte of PNG can decode to: deflate expands at most 1032:1, and a 1-bit pixel becomes a byte.
+const MAX_PIXELS_PER_PNG_BYTE: u64 = 8 * 1032;
+
+fn open_image(path: &Path) -> Result<Vec<u8>> {
     if !path.is_file() {
         return Err(EnvError::io(path, std::io::Error::new(std::io::ErrorKind::NotFound, "no such file")));
     }
-    image::open(path).map_err(|e| image_error(path, e.to_string()))
+    crate::error::read_file(path)
+}
+
+/// Decode a PNG, refusing a header that claims more pixels than the file's bytes can hold before anything is
+/// allocated for them.
+fn decode_image(path: &Path, bytes: &[u8]) -> Result<image::DynamicImage> {
+    let reader = image::ImageReader::with_format(std::io::Cursor::new(bytes), image::ImageFormat::Png);
+    let (width, height) = reader.into_dimensions().map_err(|e| image_error(path, e.to_string()))?;
+    if u64::from(width) * u64::from(height) > MAX_PIXELS_PER_PNG_BYTE * bytes.len() as u64 {
+        return Err(image_error(
+            path,
+            format!("a {width}x{height} image cannot be stored in {} bytes of PNG", bytes.len()),
+        ));
+    }
+    image::load_from_memory_with_format(bytes, image::ImageFormat::Png).map_err(|e| image_error(path, e.to_string()))
 }
 
 /// Read a panorama written by [`write_panorama_pngs`] (or any RGB / 16-bit depth / 8-bit semantic PNG triple).
@@ -142,47 +159,66 @@ pub fn read_panorama_pngs(dir: &Path, scan: &str, viewpoint: &str) -> Result<Fra
     let depth_path = base.join(format!("{viewpoint}_depth.png"));
     let semantic_path = base.join(format!("{viewpoint}_semantic.png"));
     let instance_path = base.join(format!("{viewpoint}_instance.png"));
-    let rgb = match open_image(&rgb_path)? {
+    let rgb = open_image(&rgb_path)?;
+    let depth = open_image(&depth_path)?;
+    let semantic = open_image(&semantic_path)?;
+    let instance = if instance_path.is_file() { Some(open_image(&instance_path)?) } else { None };
+    panorama_from_png_bytes(
+        (&rgb_path, &rgb),
+        (&depth_path, &depth),
+        (&semantic_path, &semantic),
+        instance.as_deref().map(|b| (instance_path.as_path(), b)),
+    )
+}
+
+/// Decode a panorama from the bytes of its PNGs, each with the path that names it in errors (as
+/// [`read_panorama_pngs`]; no instance image gives instance 0 everywhere).
+pub fn panorama_from_png_bytes(
+    (rgb_path, rgb): (&Path, &[u8]),
+    (depth_path, depth): (&Path, &[u8]),
+    (semantic_path, semantic): (&Path, &[u8]),
+    instance: Option<(&Path, &[u8])>,
+) -> Result<Frame> {
+    let rgb = match decode_image(rgb_path, rgb)? {
         image::DynamicImage::ImageRgb8(img) => img,
-        other => return Err(image_error(&rgb_path, format!("expected 8-bit RGB, found {:?}", other.color()))),
+        other => return Err(image_error(rgb_path, format!("expected 8-bit RGB, found {:?}", other.color()))),
     };
     let (width, height) = (rgb.width() as usize, rgb.height() as usize);
     if width != 2 * height {
-        return Err(image_error(&rgb_path, format!("{width}x{height} is not an equirectangular 2:1 panorama")));
+        return Err(image_error(rgb_path, format!("{width}x{height} is not an equirectangular 2:1 panorama")));
     }
-    let depth = match open_image(&depth_path)? {
+    let depth = match decode_image(depth_path, depth)? {
         image::DynamicImage::ImageLuma16(img) => img,
         other => {
-            return Err(image_error(&depth_path, format!("expected 16-bit grey depth, found {:?}", other.color())));
+            return Err(image_error(depth_path, format!("expected 16-bit grey depth, found {:?}", other.color())));
         }
     };
-    let semantic = match open_image(&semantic_path)? {
+    let semantic = match decode_image(semantic_path, semantic)? {
         image::DynamicImage::ImageLuma8(img) => img,
         other => {
             return Err(image_error(
-                &semantic_path,
+                semantic_path,
                 format!("expected 8-bit grey semantics, found {:?}", other.color()),
             ));
         }
     };
     for (path, w, h) in
-        [(&depth_path, depth.width(), depth.height()), (&semantic_path, semantic.width(), semantic.height())]
+        [(depth_path, depth.width(), depth.height()), (semantic_path, semantic.width(), semantic.height())]
     {
         if (w as usize, h as usize) != (width, height) {
             return Err(image_error(path, format!("{w}x{h} does not match the RGB panorama's {width}x{height}")));
         }
     }
-    let instance = if instance_path.is_file() {
-        match open_image(&instance_path)? {
+    let instance = match instance {
+        Some((instance_path, bytes)) => match decode_image(instance_path, bytes)? {
             image::DynamicImage::ImageLuma16(img)
                 if (img.width() as usize, img.height() as usize) == (width, height) =>
             {
                 img.into_raw().into_iter().map(u32::from).collect()
             }
-            _ => return Err(image_error(&instance_path, "expected a 16-bit grey image of the panorama's size")),
-        }
-    } else {
-        vec![0; width * height]
+            _ => return Err(image_error(instance_path, "expected a 16-bit grey image of the panorama's size")),
+        },
+        None => vec![0; width * height],
     };
     Ok(Frame {
         height,
@@ -199,13 +235,18 @@ pub fn write_panorama_pngs(frame: &Frame, dir: &Path, scan: &str, viewpoint: &st
     let base = dir.join(scan);
     std::fs::create_dir_all(&base).map_err(|e| EnvError::io(&base, e))?;
     let (w, h) = (frame.width as u32, frame.height as u32);
-    let save = |path: PathBuf, result: std::result::Result<(), image::ImageError>| {
-        result.map_err(|e| image_error(&path, e.to_string()))
+    // Encoded in memory, then written through a temporary file: a failed write leaves the previous PNG whole.
+    let save = |path: PathBuf, image: image::DynamicImage| -> Result<()> {
+        let mut png = Vec::new();
+        image
+            .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+            .map_err(|e| image_error(&path, e.to_string()))?;
+        crate::error::write_atomically(&path, |w| w.write_all(&png))
     };
     let rgb = RgbImage::from_raw(w, h, frame.rgb.clone())
         .ok_or_else(|| image_error(&base, "RGB buffer has the wrong size"))?;
     let p = base.join(format!("{viewpoint}_rgb.png"));
-    save(p.clone(), rgb.save(&p))?;
+    save(p, rgb.into())?;
     let depth: Vec<u16> = frame
         .depth
         .iter()
@@ -214,16 +255,16 @@ pub fn write_panorama_pngs(frame: &Frame, dir: &Path, scan: &str, viewpoint: &st
     let depth: ImageBuffer<Luma<u16>, Vec<u16>> =
         ImageBuffer::from_raw(w, h, depth).ok_or_else(|| image_error(&base, "depth buffer has the wrong size"))?;
     let p = base.join(format!("{viewpoint}_depth.png"));
-    save(p.clone(), depth.save(&p))?;
+    save(p, depth.into())?;
     let semantic = GrayImage::from_raw(w, h, frame.semantic.clone())
         .ok_or_else(|| image_error(&base, "semantic buffer has the wrong size"))?;
     let p = base.join(format!("{viewpoint}_semantic.png"));
-    save(p.clone(), semantic.save(&p))?;
+    save(p, semantic.into())?;
     let instance: Vec<u16> = frame.instance.iter().map(|&i| i.min(65535) as u16).collect();
     let instance: ImageBuffer<Luma<u16>, Vec<u16>> = ImageBuffer::from_raw(w, h, instance)
         .ok_or_else(|| image_error(&base, "instance buffer has the wrong size"))?;
     let p = base.join(format!("{viewpoint}_instance.png"));
-    save(p.clone(), instance.save(&p))
+    save(p, instance.into())
 }
 
 /// Resample the 36 discrete views from an equirectangular panorama (nearest pixel).

@@ -2,7 +2,7 @@
 //! writer of the official file layout (`cargo xtask gen-world`). Same seed ⇒ same bytes.
 
 use std::collections::{BTreeMap, BTreeSet};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -446,6 +446,23 @@ impl World {
             .collect()
     }
 
+    /// The files [`World::write`] writes, relative to its directory, sorted.
+    pub fn files(&self) -> Vec<PathBuf> {
+        let mut files = vec![PathBuf::from("connectivity/scans.txt"), PathBuf::from("reverie/BBoxes.json")];
+        for h in &self.houses {
+            let scan = &h.house.scan;
+            files.push(Path::new("connectivity").join(format!("{scan}_connectivity.json")));
+            files.push(Path::new("houses").join(format!("{scan}.json")));
+        }
+        for split in Split::ALL {
+            files.push(Path::new("r2r").join(format!("R2R_{}.json", split.name())));
+            files.push(Path::new("reverie").join(format!("REVERIE_{}.json", split.name())));
+        }
+        files.push(PathBuf::from("world.json"));
+        files.sort();
+        files
+    }
+
     /// Write the official layout under `dir`: `connectivity/<scan>_connectivity.json` + `scans.txt`,
     /// `r2r/R2R_<split>.json`, `reverie/REVERIE_<split>.json` + `reverie/BBoxes.json`, `houses/<scan>.json`.
     pub fn write(&self, dir: &Path) -> Result<()> {
@@ -473,6 +490,38 @@ impl World {
         manifest.push(b'\n');
         write_file(&dir.join("world.json"), &manifest)
     }
+}
+
+/// The files under `dir` of the kinds a world writes, relative to `dir`, sorted: `world.json`,
+/// `connectivity/{<scan>_connectivity.json, scans.txt}`, `houses/*.json`, `r2r/R2R_*.json`,
+/// `reverie/{REVERIE_*.json, BBoxes.json}`, and temporaries an interrupted write left there. Anything else (a README,
+/// rendered panoramas) is not the world's, and `gen-world` leaves it alone. A missing `dir` owns nothing.
+pub fn owned_files(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut owned = Vec::new();
+    let mut scan_dir = |sub: &str, owns: &dyn Fn(&str) -> bool| -> Result<()> {
+        let path = dir.join(sub);
+        let entries = match std::fs::read_dir(&path) {
+            Ok(entries) => entries,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+            Err(e) => return Err(EnvError::io(&path, e)),
+        };
+        for entry in entries {
+            let entry = entry.map_err(|e| EnvError::io(&path, e))?;
+            let name = entry.file_name().to_string_lossy().into_owned();
+            let temporary = name.starts_with('.') && name.contains(".tmp-");
+            if entry.path().is_file() && (owns(&name) || temporary) {
+                owned.push(Path::new(sub).join(name));
+            }
+        }
+        Ok(())
+    };
+    scan_dir("", &|n| n == "world.json")?;
+    scan_dir("connectivity", &|n| n == "scans.txt" || n.ends_with("_connectivity.json"))?;
+    scan_dir("houses", &|n| n.ends_with(".json"))?;
+    scan_dir("r2r", &|n| n.starts_with("R2R_") && n.ends_with(".json"))?;
+    scan_dir("reverie", &|n| n == "BBoxes.json" || (n.starts_with("REVERIE_") && n.ends_with(".json")))?;
+    owned.sort();
+    Ok(owned)
 }
 
 /// Compact JSON bytes with a trailing newline, for any serialisable value.

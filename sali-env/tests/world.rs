@@ -344,3 +344,21 @@ fn presets_round_trip_through_the_manifest() {
     .unwrap();
     assert_eq!(old.preset, Preset::Small);
 }
+
+#[test]
+fn a_write_that_fails_midway_leaves_the_previous_file_whole() {
+    use std::io::Write as _;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("out.bin");
+    std::fs::write(&path, b"previous").unwrap();
+    let err = sali_env::write_atomically(&path, |w| {
+        w.write_all(b"half of the new")?;
+        Err(std::io::Error::other("disk full"))
+    });
+    assert!(err.is_err());
+    assert_eq!(std::fs::read(&path).unwrap(), b"previous");
+    let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+    assert_eq!(left.len(), 1, "a temporary was left behind: {left:?}");
+    sali_env::write_atomically(&path, |w| w.write_all(b"new")).unwrap();
+    assert_eq!(std::fs::read(&path).unwrap(), b"new");
+}

@@ -89,7 +89,12 @@ impl ObjectVisibility {
     /// Load a merged `BBoxes.json`.
     pub fn load(path: &Path) -> Result<Self> {
         let bytes = read_file(path)?;
-        let file: HashMap<String, HashMap<String, LeanObject>> = parse_json(path, &bytes)?;
+        Self::from_json_bytes(path, &bytes)
+    }
+
+    /// Parse the bytes of a merged `BBoxes.json` (`path` names it in errors).
+    pub fn from_json_bytes(path: &Path, bytes: &[u8]) -> Result<Self> {
+        let file: HashMap<String, HashMap<String, LeanObject>> = parse_json(path, bytes)?;
         let mut vis = Self::default();
         for (key, objects) in file {
             let Some((scan, viewpoint)) = key.split_once('_') else {
@@ -250,9 +255,7 @@ impl Annotations {
         let mut episodes = Vec::new();
         for path in paths {
             let bytes = read_file(path)?;
-            let mut eps: Vec<R2rEpisode> = parse_json(path, &bytes)?;
-            check_paths(path, eps.iter().map(|e| (e.path_id.to_string(), e.path.len())))?;
-            episodes.append(&mut eps);
+            episodes.append(&mut parse_r2r(path, &bytes)?);
         }
         Ok(Self::r2r(&episodes))
     }
@@ -262,11 +265,19 @@ impl Annotations {
         let mut episodes = Vec::new();
         for path in paths {
             let bytes = read_file(path)?;
-            let mut eps: Vec<ReverieEpisode> = parse_json(path, &bytes)?;
-            check_paths(path, eps.iter().map(|e| (e.id.clone(), e.path.len())))?;
-            episodes.append(&mut eps);
+            episodes.append(&mut parse_reverie(path, &bytes)?);
         }
         Ok(Self::reverie(&episodes))
+    }
+
+    /// Parse the bytes of one `R2R_<split>.json` (`path` names it in errors).
+    pub fn r2r_from_json_bytes(path: &Path, bytes: &[u8]) -> Result<Self> {
+        Ok(Self::r2r(&parse_r2r(path, bytes)?))
+    }
+
+    /// Parse the bytes of one `REVERIE_<split>.json` (`path` names it in errors).
+    pub fn reverie_from_json_bytes(path: &Path, bytes: &[u8]) -> Result<Self> {
+        Ok(Self::reverie(&parse_reverie(path, bytes)?))
     }
 
     /// The task of these annotations.
@@ -296,6 +307,18 @@ impl Annotations {
         scans.dedup();
         scans
     }
+}
+
+fn parse_r2r(path: &Path, bytes: &[u8]) -> Result<Vec<R2rEpisode>> {
+    let eps: Vec<R2rEpisode> = parse_json(path, bytes)?;
+    check_paths(path, eps.iter().map(|e| (e.path_id.to_string(), e.path.len())))?;
+    Ok(eps)
+}
+
+fn parse_reverie(path: &Path, bytes: &[u8]) -> Result<Vec<ReverieEpisode>> {
+    let eps: Vec<ReverieEpisode> = parse_json(path, bytes)?;
+    check_paths(path, eps.iter().map(|e| (e.id.clone(), e.path.len())))?;
+    Ok(eps)
 }
 
 /// Every episode needs a path: its first viewpoint is the start.

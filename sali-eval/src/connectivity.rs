@@ -417,12 +417,18 @@ impl ScanGraph {
     /// Load `path` (a `<scan>_connectivity.json`).
     pub fn load(scan: &str, path: &Path) -> Result<Self> {
         let bytes = read_file(path)?;
-        if let Some(records) = fast_records(&bytes) {
+        Self::from_json_bytes(scan, path, &bytes)
+    }
+
+    /// Parse the bytes of a `<scan>_connectivity.json` (`path` names it in errors): the fast reader, or serde_json
+    /// when the fast reader declines.
+    pub fn from_json_bytes(scan: &str, path: &Path, bytes: &[u8]) -> Result<Self> {
+        if let Some(records) = fast_records(bytes) {
             let lean: Vec<(&str, [f64; 16], bool, &[bool])> =
                 records.iter().map(|r| (r.image_id, r.pose, r.included, r.unobstructed.as_slice())).collect();
             return Self::build(scan, &lean, path);
         }
-        let records: Vec<LeanRecord<'_>> = parse_json(path, &bytes)?;
+        let records: Vec<LeanRecord<'_>> = parse_json(path, bytes)?;
         let unobstructed = records
             .iter()
             .map(|r| {
@@ -608,6 +614,23 @@ impl Connectivity {
     pub fn graphs(&self) -> impl Iterator<Item = &ScanGraph> {
         self.graphs.values()
     }
+}
+
+/// What the graph loader reads of one record: `(image_id, pose, included, unobstructed)`.
+pub type LeanFields = (String, [f64; 16], bool, Vec<bool>);
+
+/// The fast reader alone: `None` where it declines (the loader then asks serde_json). For differential fuzzing.
+#[doc(hidden)]
+pub fn fast_reader_fields(bytes: &[u8]) -> Option<Vec<LeanFields>> {
+    let records = fast_records(bytes)?;
+    Some(records.into_iter().map(|r| (r.image_id.to_owned(), r.pose, r.included, r.unobstructed)).collect())
+}
+
+/// The serde_json fallback alone: `None` where it refuses the bytes. For differential fuzzing.
+#[doc(hidden)]
+pub fn serde_reader_fields(bytes: &[u8]) -> Option<Vec<LeanFields>> {
+    let records: Vec<LeanRecord<'_>> = serde_json::from_slice(bytes).ok()?;
+    records.into_iter().map(|r| Some((r.image_id, r.pose, r.included, decode_bools(r.unobstructed.get())?))).collect()
 }
 
 /// Read a connectivity file with every field (for tools that rewrite or inspect it).

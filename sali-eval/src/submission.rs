@@ -226,7 +226,12 @@ impl Submission {
 
     /// Parse a submission from JSON text (`origin` names it in errors).
     pub fn from_json_str(origin: &Path, text: &str, format: SubmissionFormat) -> Result<Self> {
-        let raw: Vec<RawItem> = parse_json(origin, text.as_bytes())?;
+        Self::from_json_bytes(origin, text.as_bytes(), format)
+    }
+
+    /// Parse a submission from the bytes of a file (`origin` names it in errors).
+    pub fn from_json_bytes(origin: &Path, bytes: &[u8], format: SubmissionFormat) -> Result<Self> {
+        let raw: Vec<RawItem> = parse_json(origin, bytes)?;
         Self::from_raw(origin, raw, format)
     }
 

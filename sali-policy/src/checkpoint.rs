@@ -132,16 +132,23 @@ fn read_tensor<R: Read + std::io::Seek>(
     let offset = info.layout.start_offset() / elem;
     let dims = info.layout.dims().to_vec();
     let strides = info.layout.stride().to_vec();
-    let count: usize = dims.iter().product();
+    // The shape comes from the pickle: check it against the storage the archive really holds before allocating
+    // (a state dict's tensors never have more elements than their storage).
+    let count = dims.iter().try_fold(1usize, |acc, &d| acc.checked_mul(d));
+    let count = match count {
+        Some(count) if count <= n_storage => count,
+        _ => return Err(format!("shape {dims:?} has more elements than its {n_storage}-element storage")),
+    };
     let mut data = Vec::with_capacity(count);
     let mut index = vec![0usize; dims.len()];
+    let out_of_storage = || format!("layout {dims:?} / strides {strides:?} reaches past a {n_storage}-element storage");
     for _ in 0..count {
-        let pos = offset + index.iter().zip(&strides).map(|(i, s)| i * s).sum::<usize>();
-        data.push(
-            *storage
-                .get(pos)
-                .ok_or_else(|| format!("layout reaches element {pos} of a {n_storage}-element storage"))?,
-        );
+        let pos = index
+            .iter()
+            .zip(&strides)
+            .try_fold(offset, |acc, (i, s)| i.checked_mul(*s).and_then(|x| acc.checked_add(x)))
+            .ok_or_else(out_of_storage)?;
+        data.push(*storage.get(pos).ok_or_else(out_of_storage)?);
         for d in (0..dims.len()).rev() {
             index[d] += 1;
             if index[d] < dims[d] {
@@ -204,7 +211,36 @@ pub fn convert(checkpoint: &Path, out: &Path, cfg: &Config) -> Result<ConvertRep
     let mut meta = HashMap::new();
     meta.insert("config".to_string(), serde_json::to_string(cfg).map_err(|e| PolicyError::Config(e.to_string()))?);
     meta.insert("format".to_string(), "pt".to_string());
-    safetensors::serialize_to_file(tensors.iter(), Some(meta), out)
+    let bytes = safetensors::serialize(tensors.iter(), Some(meta))
         .map_err(|e| PolicyError::Safetensors { path: out.to_path_buf(), message: e.to_string() })?;
+    // Through a temporary file: a failed conversion leaves a previous `out` whole.
+    write_atomically(out, |w| w.write_all(&bytes))
+        .map_err(|source| PolicyError::Io { path: out.to_path_buf(), source })?;
     Ok(ConvertReport { written: tensors.len(), parameters, dropped })
+}
+
+/// Write `path` through a temporary file in the same directory, renamed over it once `write` has succeeded, so
+/// that a failed or interrupted write leaves the previous file whole (and no temporary behind on failure).
+pub fn write_atomically(
+    path: &Path,
+    write: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
+) -> std::io::Result<()> {
+    use std::io::Write;
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+    let result = std::fs::File::create(&tmp).and_then(|file| {
+        let mut out = std::io::BufWriter::new(file);
+        write(&mut out)?;
+        out.flush()?;
+        out.into_inner().map_err(std::io::IntoInnerError::into_error)?.sync_all()
+    });
+    let result = result.and_then(|()| std::fs::rename(&tmp, path));
+    if result.is_err() {
+        std::fs::remove_file(&tmp).ok();
+    }
+    result
 }

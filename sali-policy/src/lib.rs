@@ -21,6 +21,8 @@ pub mod config;
 pub mod cross;
 pub mod error;
 pub mod fusion;
+#[doc(hidden)]
+pub mod fuzzing;
 pub mod kernel;
 pub mod language;
 pub mod model;

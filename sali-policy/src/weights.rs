@@ -228,8 +228,10 @@ pub fn read_safetensors_metadata(path: &Path) -> Result<BTreeMap<String, String>
     let mut len = [0u8; 8];
     file.read_exact(&mut len).map_err(io)?;
     let len = u64::from_le_bytes(len);
-    if len > 100_000_000 {
-        return Err(bad(format!("header length {len} is implausible")));
+    // The header length is read from the file: never allocate more than the file holds.
+    let file_len = file.metadata().map_err(io)?.len();
+    if len > file_len.saturating_sub(8) || len > 100_000_000 {
+        return Err(bad(format!("header length {len} is longer than the {file_len}-byte file can hold")));
     }
     let mut header = vec![0u8; len as usize];
     file.read_exact(&mut header).map_err(io)?;

@@ -66,3 +66,68 @@ fn stored_keys_map_to_model_keys() {
     assert_eq!(model_key("bert.lang_encoder.layer.0.output.dense.bias"), "lang_encoder.layer.0.output.dense.bias");
     assert_eq!(model_key("sap_fuse_linear.net.3.bias"), "sap_fuse_linear.net.3.bias");
 }
+
+#[test]
+fn reads_the_fuzz_seed_checkpoint() {
+    // fuzz/seeds/make_checkpoint_seed.py: a contiguous 2x3 tensor and a strided view of 2 elements.
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../fuzz/seeds/checkpoint/tiny.pt");
+    let tensors = sali_policy::checkpoint::read_state_dict(&path).expect("the seed reads");
+    let values: Vec<(String, Vec<f32>)> =
+        tensors.into_iter().map(|(k, t)| (k, t.flatten_all().and_then(|t| t.to_vec1()).expect("f32"))).collect();
+    assert_eq!(
+        values,
+        [
+            ("module.vln_bert.a.weight".to_string(), vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0]),
+            ("module.vln_bert.b.bias".to_string(), vec![-2.0, -4.0]),
+        ]
+    );
+}
+
+#[test]
+fn a_pickle_claiming_more_elements_than_its_storage_is_refused_before_allocating() {
+    // Shapes of 2^70 (overflows usize) and 2^40 elements (stride 0) over a 6-element storage.
+    for name in ["huge_shape.pt", "huge_count.pt"] {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data").join(name);
+        let err = sali_policy::checkpoint::read_state_dict(&path).expect_err(name);
+        assert!(err.to_string().contains("more elements than its 6-element storage"), "{name}: {err}");
+    }
+}
+
+#[test]
+fn a_safetensors_header_longer_than_the_file_is_refused() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let path = tmp.path().join("huge.safetensors");
+    let mut bytes = (1u64 << 60).to_le_bytes().to_vec();
+    bytes.extend_from_slice(b"{}");
+    std::fs::write(&path, &bytes).expect("write");
+    let err = read_safetensors_metadata(&path).expect_err("2^60-byte header");
+    assert!(matches!(err, PolicyError::Safetensors { .. }), "{err}");
+    let err = sali_policy::Weights::from_safetensors(&path, &Device::Cpu).expect_err("2^60-byte header");
+    assert!(matches!(err, PolicyError::Safetensors { .. }), "{err}");
+    // A tensor whose offsets reach past the end of the data.
+    let header = br#"{"w":{"dtype":"F32","shape":[1048576,1048576],"data_offsets":[0,4398046511104]}}"#;
+    let mut bytes = (header.len() as u64).to_le_bytes().to_vec();
+    bytes.extend_from_slice(header);
+    bytes.extend_from_slice(&[0; 16]);
+    std::fs::write(&path, &bytes).expect("write");
+    let err = sali_policy::Weights::from_safetensors(&path, &Device::Cpu).expect_err("tensor larger than the file");
+    assert!(matches!(err, PolicyError::Safetensors { .. }), "{err}");
+}
+
+#[test]
+fn a_write_that_fails_midway_leaves_the_previous_file_whole() {
+    use std::io::Write as _;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("out.bin");
+    std::fs::write(&path, b"previous").unwrap();
+    let err = sali_policy::checkpoint::write_atomically(&path, |w| {
+        w.write_all(b"half of the new")?;
+        Err(std::io::Error::other("disk full"))
+    });
+    assert!(err.is_err());
+    assert_eq!(std::fs::read(&path).unwrap(), b"previous");
+    let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+    assert_eq!(left.len(), 1, "a temporary was left behind: {left:?}");
+    sali_policy::checkpoint::write_atomically(&path, |w| w.write_all(b"new")).unwrap();
+    assert_eq!(std::fs::read(&path).unwrap(), b"new");
+}

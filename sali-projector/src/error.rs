@@ -90,6 +90,18 @@ pub enum ProjectorError {
         /// The underlying error.
         source: image::ImageError,
     },
+    /// An image whose header claims more pixels than its compressed bytes can hold (checked before decoding).
+    #[error("{}: a {width}×{height} image cannot be stored in {file_len} bytes of PNG", path.display())]
+    ImplausibleImage {
+        /// The file.
+        path: PathBuf,
+        /// The width the header claims.
+        width: u32,
+        /// The height the header claims.
+        height: u32,
+        /// The length of the file.
+        file_len: usize,
+    },
     /// An image file whose width is not twice its height.
     #[error("{}: {width}×{height} is not an equirectangular H×2H panorama", path.display())]
     NotEquirectangular {

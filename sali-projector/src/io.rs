@@ -22,15 +22,39 @@ pub struct PanoImage<T> {
     pub data: Vec<T>,
 }
 
+/// The most pixels one byte of PNG can decode to: deflate expands at most 1032:1, and a 1-bit pixel becomes a byte.
+pub const MAX_PIXELS_PER_PNG_BYTE: u64 = 8 * 1032;
+
+/// The header's `(width, height)`, refused with [`ProjectorError::ImplausibleImage`] when the file is too short to
+/// hold that many pixels, so that a forged header never drives a large allocation.
+pub fn checked_png_dimensions(path: &Path, bytes: &[u8]) -> Result<(u32, u32)> {
+    let image_err = |source| ProjectorError::Image { path: path.to_owned(), source };
+    let (width, height) = image::ImageReader::with_format(std::io::Cursor::new(bytes), ImageFormat::Png)
+        .into_dimensions()
+        .map_err(image_err)?;
+    if u64::from(width) * u64::from(height) > MAX_PIXELS_PER_PNG_BYTE * bytes.len() as u64 {
+        return Err(ProjectorError::ImplausibleImage { path: path.to_owned(), width, height, file_len: bytes.len() });
+    }
+    Ok((width, height))
+}
+
 fn open(path: &Path) -> Result<(DynamicImage, PanoSize)> {
     let bytes = std::fs::read(path).map_err(|source| ProjectorError::Io { path: path.to_owned(), source })?;
-    let image = image::load_from_memory_with_format(&bytes, ImageFormat::Png)
-        .map_err(|source| ProjectorError::Image { path: path.to_owned(), source })?;
-    let (width, height) = (image.width(), image.height());
+    decode(path, &bytes)
+}
+
+fn decode(path: &Path, bytes: &[u8]) -> Result<(DynamicImage, PanoSize)> {
+    let (width, height) = checked_png_dimensions(path, bytes)?;
     if width != 2 * height {
         return Err(ProjectorError::NotEquirectangular { path: path.to_owned(), width, height });
     }
-    Ok((image, PanoSize::new(height as usize)?))
+    let size = PanoSize::new(height as usize)?;
+    let image = image::load_from_memory_with_format(bytes, ImageFormat::Png)
+        .map_err(|source| ProjectorError::Image { path: path.to_owned(), source })?;
+    if (image.width(), image.height()) != (width, height) {
+        return Err(ProjectorError::NotEquirectangular { path: path.to_owned(), width, height });
+    }
+    Ok((image, size))
 }
 
 fn wrong_format(path: &Path, expected: &'static str, image: &DynamicImage) -> ProjectorError {
@@ -40,7 +64,25 @@ fn wrong_format(path: &Path, expected: &'static str, image: &DynamicImage) -> Pr
 /// Reads an 8-bit RGB (or RGBA, alpha dropped) panorama as interleaved bytes.
 pub fn read_rgb_png(path: impl AsRef<Path>) -> Result<PanoImage<u8>> {
     let path = path.as_ref();
-    let (image, size) = open(path)?;
+    rgb_image(path, open(path)?)
+}
+
+/// Decodes the bytes of an RGB panorama PNG, as [`read_rgb_png`] (`path` names it in errors).
+pub fn decode_rgb_png(path: &Path, bytes: &[u8]) -> Result<PanoImage<u8>> {
+    rgb_image(path, decode(path, bytes)?)
+}
+
+/// Decodes the bytes of a depth panorama PNG, as [`read_depth_png`] (`path` names it in errors).
+pub fn decode_depth_png(path: &Path, bytes: &[u8]) -> Result<PanoImage<f32>> {
+    depth_image(path, decode(path, bytes)?)
+}
+
+/// Decodes the bytes of a semantic panorama PNG, as [`read_semantic_png`] (`path` names it in errors).
+pub fn decode_semantic_png(path: &Path, bytes: &[u8]) -> Result<PanoImage<u8>> {
+    semantic_image(path, decode(path, bytes)?)
+}
+
+fn rgb_image(path: &Path, (image, size): (DynamicImage, PanoSize)) -> Result<PanoImage<u8>> {
     let data = match image {
         DynamicImage::ImageRgb8(buf) => buf.into_raw(),
         DynamicImage::ImageRgba8(_) => image.to_rgb8().into_raw(),
@@ -52,7 +94,10 @@ pub fn read_rgb_png(path: impl AsRef<Path>) -> Result<PanoImage<u8>> {
 /// Reads a 16-bit grey Matterport depth panorama as metres (0 stays 0 = no return).
 pub fn read_depth_png(path: impl AsRef<Path>) -> Result<PanoImage<f32>> {
     let path = path.as_ref();
-    let (image, size) = open(path)?;
+    depth_image(path, open(path)?)
+}
+
+fn depth_image(path: &Path, (image, size): (DynamicImage, PanoSize)) -> Result<PanoImage<f32>> {
     let DynamicImage::ImageLuma16(buf) = image else {
         return Err(wrong_format(path, "16-bit grey (Matterport depth, 0.25 mm units)", &image));
     };
@@ -63,7 +108,10 @@ pub fn read_depth_png(path: impl AsRef<Path>) -> Result<PanoImage<f32>> {
 /// Reads an 8-bit grey semantic panorama (mpcat40 class ids).
 pub fn read_semantic_png(path: impl AsRef<Path>) -> Result<PanoImage<u8>> {
     let path = path.as_ref();
-    let (image, size) = open(path)?;
+    semantic_image(path, open(path)?)
+}
+
+fn semantic_image(path: &Path, (image, size): (DynamicImage, PanoSize)) -> Result<PanoImage<u8>> {
     let DynamicImage::ImageLuma8(buf) = image else {
         return Err(wrong_format(path, "8-bit grey (class ids)", &image));
     };
@@ -87,8 +135,11 @@ where
     let Some(buf) = buf else {
         return Err(ProjectorError::LengthMismatch { what: what.to_owned(), expected: size.pixels(), found: 0 });
     };
-    buf.save_with_format(path, ImageFormat::Png)
-        .map_err(|source| ProjectorError::Image { path: path.to_owned(), source })
+    // Encoded in memory, then written through a temporary file: a failed write leaves the previous PNG whole.
+    let mut png = Vec::new();
+    buf.write_to(&mut std::io::Cursor::new(&mut png), ImageFormat::Png)
+        .map_err(|source| ProjectorError::Image { path: path.to_owned(), source })?;
+    write_atomically(path, |w| w.write_all(&png)).map_err(|source| ProjectorError::Io { path: path.to_owned(), source })
 }
 
 fn dims(size: PanoSize) -> (u32, u32) {
@@ -198,4 +249,30 @@ pub fn write_guidance(dir: impl AsRef<Path>, guidance: &Guidance) -> Result<Vec<
     write_mask_png(&path, size, guidance.valid())?;
     written.push(path);
     Ok(written)
+}
+
+/// Write `path` through a temporary file in the same directory, renamed over it once `write` has succeeded, so
+/// that a failed or interrupted write leaves the previous file whole (and no temporary behind on failure).
+pub fn write_atomically(
+    path: &Path,
+    write: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
+) -> std::io::Result<()> {
+    use std::io::Write;
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+    let result = std::fs::File::create(&tmp).and_then(|file| {
+        let mut out = std::io::BufWriter::new(file);
+        write(&mut out)?;
+        out.flush()?;
+        out.into_inner().map_err(std::io::IntoInnerError::into_error)?.sync_all()
+    });
+    let result = result.and_then(|()| std::fs::rename(&tmp, path));
+    if result.is_err() {
+        std::fs::remove_file(&tmp).ok();
+    }
+    result
 }

@@ -112,3 +112,64 @@ fn frame_on_disk_to_guidance_on_disk() -> TestResult {
     }
     Ok(())
 }
+
+/// A PNG that is only a header claiming `width` x `height` 8-bit RGB pixels (valid CRCs, no image data).
+pub fn forged_png_header(width: u32, height: u32) -> Vec<u8> {
+    fn crc32(bytes: &[u8]) -> u32 {
+        let mut crc = !0u32;
+        for &b in bytes {
+            crc ^= u32::from(b);
+            for _ in 0..8 {
+                crc = if crc & 1 == 1 { (crc >> 1) ^ 0xEDB8_8320 } else { crc >> 1 };
+            }
+        }
+        !crc
+    }
+    let mut png = b"\x89PNG\r\n\x1a\n".to_vec();
+    let mut chunk = |kind: &[u8], data: &[u8]| {
+        png.extend_from_slice(&(data.len() as u32).to_be_bytes());
+        let mut body = kind.to_vec();
+        body.extend_from_slice(data);
+        png.extend_from_slice(&body);
+        png.extend_from_slice(&crc32(&body).to_be_bytes());
+    };
+    let mut ihdr = width.to_be_bytes().to_vec();
+    ihdr.extend_from_slice(&height.to_be_bytes());
+    ihdr.extend_from_slice(&[8, 2, 0, 0, 0]);
+    chunk(b"IHDR", &ihdr);
+    chunk(b"IEND", &[]);
+    png
+}
+
+#[test]
+fn a_png_claiming_more_pixels_than_its_bytes_hold_is_refused_before_decoding() -> TestResult {
+    let png = forged_png_header(200_000, 100_000);
+    let err = sali_projector::io::decode_rgb_png(std::path::Path::new("forged.png"), &png).expect_err("forged");
+    assert!(matches!(err, ProjectorError::ImplausibleImage { width: 200_000, height: 100_000, .. }), "{err}");
+    let dir = tempfile::tempdir()?;
+    let path = dir.path().join("forged.png");
+    std::fs::write(&path, &png)?;
+    assert!(matches!(read_depth_png(&path), Err(ProjectorError::ImplausibleImage { .. })));
+    // A small header passes the check and fails on the missing data instead.
+    let err = sali_projector::io::decode_rgb_png(std::path::Path::new("small.png"), &forged_png_header(4, 2));
+    assert!(matches!(err, Err(ProjectorError::Image { .. })), "{err:?}");
+    Ok(())
+}
+
+#[test]
+fn a_write_that_fails_midway_leaves_the_previous_file_whole() {
+    use std::io::Write as _;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("out.bin");
+    std::fs::write(&path, b"previous").unwrap();
+    let err = sali_projector::io::write_atomically(&path, |w| {
+        w.write_all(b"half of the new")?;
+        Err(std::io::Error::other("disk full"))
+    });
+    assert!(err.is_err());
+    assert_eq!(std::fs::read(&path).unwrap(), b"previous");
+    let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+    assert_eq!(left.len(), 1, "a temporary was left behind: {left:?}");
+    sali_projector::io::write_atomically(&path, |w| w.write_all(b"new")).unwrap();
+    assert_eq!(std::fs::read(&path).unwrap(), b"new");
+}

@@ -1,10 +1,11 @@
 //! `cargo xtask gen-world`: write a procedural Matterport-format world (connectivity, R2R, REVERIE, BBoxes, houses).
 
-use std::path::PathBuf;
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::Context;
-use sali_env::world::{Preset, World, WorldConfig};
+use anyhow::{Context, bail};
+use sali_env::world::{Preset, World, WorldConfig, owned_files};
 
 /// Flags of `gen-world`. Sizes left out take the preset's.
 #[derive(Debug, Clone, clap::Args)]
@@ -43,6 +44,10 @@ pub struct GenWorldArgs {
     /// Most edges on a path (R2R: 6).
     #[arg(long)]
     pub max_hops: Option<usize>,
+    /// Replace a world already in `--out`: overwrite its files and remove the world files this one does not write
+    /// (scans no longer generated). Files that are not a world's (a README, panoramas) are always kept.
+    #[arg(long)]
+    pub force: bool,
 }
 
 impl GenWorldArgs {
@@ -67,7 +72,28 @@ pub fn run(args: &GenWorldArgs) -> anyhow::Result<()> {
     let config = args.config();
     let started = Instant::now();
     let world = World::generate(&config).context("generating the world")?;
+    let existing = owned_files(&args.out).with_context(|| format!("reading {}", args.out.display()))?;
+    let new: BTreeSet<PathBuf> = world.files().into_iter().collect();
+    let (overwritten, stale): (Vec<&PathBuf>, Vec<&PathBuf>) = existing.iter().partition(|f| new.contains(*f));
+    if !existing.is_empty() && !args.force {
+        bail!(
+            "{} already holds a world: this would overwrite {} files ({}) and remove {} it does not write ({}); \
+             pass --force to replace it",
+            args.out.display(),
+            overwritten.len(),
+            summary(&overwritten),
+            stale.len(),
+            summary(&stale)
+        );
+    }
     world.write(&args.out).with_context(|| format!("writing {}", args.out.display()))?;
+    for file in &stale {
+        let path = args.out.join(file);
+        std::fs::remove_file(&path).with_context(|| format!("removing the stale {}", path.display()))?;
+    }
+    if !existing.is_empty() {
+        println!("replaced {} files and removed {} stale ones ({})", overwritten.len(), stale.len(), summary(&stale));
+    }
     let r2r: usize = world.r2r.values().map(Vec::len).sum();
     let reverie: usize = world.reverie.values().map(Vec::len).sum();
     println!(
@@ -79,4 +105,13 @@ pub fn run(args: &GenWorldArgs) -> anyhow::Result<()> {
         started.elapsed().as_secs_f64()
     );
     Ok(())
+}
+
+/// The first few of `files`, for a one-line message.
+fn summary(files: &[&PathBuf]) -> String {
+    let mut names: Vec<String> = files.iter().take(3).map(|f| Path::new(f).display().to_string()).collect();
+    if files.len() > 3 {
+        names.push(format!("and {} more", files.len() - 3));
+    }
+    if names.is_empty() { "none".to_string() } else { names.join(", ") }
 }

@@ -7,6 +7,7 @@ mod check_parity;
 mod closed_loop;
 mod convert_duet;
 mod eval;
+mod fuzz;
 mod gen_vocab;
 mod gen_world;
 mod reproject;
@@ -42,6 +43,8 @@ enum Task {
     ConvertDuet(convert_duet::ConvertDuetArgs),
     /// Run the candle policy on a reference folder and compare every tensor with DUET's.
     CheckParity(check_parity::CheckParityArgs),
+    /// Fuzz the readers of users' files (cargo-fuzz on nightly; `fuzz/`, outside the workspace).
+    Fuzz(fuzz::FuzzArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -68,6 +71,7 @@ fn main() -> std::process::ExitCode {
         Task::Reproject(args) => reproject::run(args),
         Task::ConvertDuet(args) => convert_duet::run(args),
         Task::CheckParity(args) => check_parity::run(args),
+        Task::Fuzz(args) => fuzz::run(&args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -95,3 +95,66 @@ fn the_committed_vocabulary_tokenizes_every_fixture_instruction() {
     }
     assert!(checked > 100, "{checked} instructions");
 }
+
+#[test]
+fn regenerating_into_a_world_refuses_without_force_and_replaces_it_with_force() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    let gen_args = |seed: &'static str, houses: &'static str| {
+        vec![
+            "gen-world",
+            "--out",
+            out,
+            "--preset",
+            "small",
+            "--seed",
+            seed,
+            "--train-houses",
+            houses,
+            "--val-unseen-houses",
+            "0",
+            "--test-houses",
+            "0",
+            "--paths-per-house",
+            "2",
+            "--reverie-per-house",
+            "1",
+        ]
+    };
+    // A file that is not the world's, and a README as in fixtures/world: both must survive.
+    std::fs::write(dir.path().join("README.md"), "mine\n").unwrap();
+    let first = xtask(&gen_args("4", "2"));
+    assert!(first.status.success(), "{}", String::from_utf8_lossy(&first.stderr));
+    let scans = |d: &std::path::Path| -> Vec<String> {
+        let mut s: Vec<String> = std::fs::read_dir(d.join("houses"))
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        s.sort();
+        s
+    };
+    let before = scans(dir.path());
+    assert_eq!(before.len(), 2);
+    let world_json = std::fs::read(dir.path().join("world.json")).unwrap();
+
+    // Without --force: exit 2, one line naming what would be overwritten, nothing touched.
+    let refused = xtask(&gen_args("5", "1"));
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert_eq!(refused.status.code(), Some(2), "{stderr}");
+    assert!(stderr.starts_with("error: ") && stderr.lines().count() == 1, "{stderr}");
+    assert!(stderr.contains("already holds a world") && stderr.contains("--force"), "{stderr}");
+    assert_eq!(std::fs::read(dir.path().join("world.json")).unwrap(), world_json);
+    assert_eq!(scans(dir.path()), before);
+
+    // With --force: the new world only (stale scans removed), the README kept.
+    let mut forced = gen_args("5", "1");
+    forced.push("--force");
+    let run = xtask(&forced);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(String::from_utf8_lossy(&run.stdout).contains("stale"), "{}", String::from_utf8_lossy(&run.stdout));
+    let after = scans(dir.path());
+    assert_eq!(after.len(), 1, "{after:?}");
+    let connectivity: Vec<_> = std::fs::read_dir(dir.path().join("connectivity")).unwrap().collect();
+    assert_eq!(connectivity.len(), 2, "one scan's graph + scans.txt");
+    assert_eq!(std::fs::read_to_string(dir.path().join("README.md")).unwrap(), "mine\n");
+}
