@@ -91,6 +91,9 @@ pub fn read_state_dict(path: &Path) -> Result<Vec<(String, Tensor)>> {
     let mut infos: Vec<TensorInfo> = vec![];
     for (k, v) in entries {
         let name = k.clone().unicode().unwrap_or_else(|_| format!("{k:?}"));
+        if !rebuild_args_well_formed(&v) {
+            return Err(ckpt_err(path, format!("tensor `{name}`: malformed torch rebuild arguments")));
+        }
         match v.into_tensor_info(k, &dir_name) {
             Ok(Some(info)) => infos.push(info),
             Ok(None) => {}
@@ -107,6 +110,52 @@ pub fn read_state_dict(path: &Path) -> Result<Vec<(String, Tensor)>> {
             Ok((info.name, t))
         })
         .collect()
+}
+
+/// Whether candle's `Object::into_tensor_info` can take `v` apart without indexing past a tuple: it removes fixed
+/// positions from the tuples of `_rebuild_from_type_v2`, `_rebuild_parameter`, `_rebuild_tensor_v2` and the
+/// persistent storage id, and panics on shorter ones (found by `fuzz/` target `checkpoint`). Anything else it rejects
+/// with an error or skips, so this only checks those lengths.
+fn rebuild_args_well_formed(v: &Object) -> bool {
+    let is = |o: &Object, module: &str, class: &str| {
+        matches!(o, Object::Class { module_name, class_name } if module_name == module && class_name == class)
+    };
+    let Object::Reduce { callable, args } = v else { return true };
+    let (callable, args): (&Object, &Object) = if is(callable, "torch._tensor", "_rebuild_from_type_v2") {
+        match &**args {
+            Object::Tuple(a) if a.len() >= 3 => (&a[0], &a[2]),
+            Object::Tuple(_) => return false,
+            _ => return true,
+        }
+    } else if is(callable, "torch._utils", "_rebuild_parameter") {
+        match &**args {
+            Object::Tuple(a) if a.is_empty() => return false,
+            Object::Tuple(a) => match &a[0] {
+                Object::Reduce { callable, args } => (callable, args),
+                _ => return true,
+            },
+            _ => return true,
+        }
+    } else {
+        (callable, args)
+    };
+    if !is(callable, "torch._utils", "_rebuild_tensor_v2") {
+        return true;
+    }
+    // candle scales the storage offset to bytes (`offset as usize * 8` at most): it must not overflow.
+    let offset_fits = |o: &Object| match *o {
+        Object::Int(i) => (i as usize).checked_mul(8).is_some(),
+        Object::Long(l) => (l as usize).checked_mul(8).is_some(),
+        _ => true,
+    };
+    match args {
+        Object::Tuple(a) if a.len() < 4 || !offset_fits(&a[1]) => false,
+        Object::Tuple(a) => match &a[0] {
+            Object::PersistentLoad(id) => !matches!(&**id, Object::Tuple(t) if t.len() < 5),
+            _ => true,
+        },
+        _ => true,
+    }
 }
 
 /// Read one tensor's storage and apply its (possibly strided) layout; the result is f32.

@@ -131,3 +131,18 @@ fn a_write_that_fails_midway_leaves_the_previous_file_whole() {
     sali_policy::checkpoint::write_atomically(&path, |w| w.write_all(b"new")).unwrap();
     assert_eq!(std::fs::read(&path).unwrap(), b"new");
 }
+
+#[test]
+fn fuzz_regressions_of_the_checkpoint_reader_are_typed_errors() {
+    // Every input that once crashed `fuzz/` target `checkpoint` (e.g. a persistent storage id with 4 fields, on which
+    // candle's pickle reader indexed past the tuple).
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../fuzz/regressions/checkpoint");
+    let mut seen = 0;
+    for entry in std::fs::read_dir(&dir).expect("fuzz/regressions/checkpoint") {
+        let path = entry.expect("entry").path();
+        let err = sali_policy::checkpoint::read_state_dict(&path).expect_err("a broken checkpoint");
+        assert!(matches!(err, PolicyError::Checkpoint { .. }), "{}: {err}", path.display());
+        seen += 1;
+    }
+    assert!(seen >= 1);
+}

@@ -137,6 +137,8 @@ pub fn forged_png_header(width: u32, height: u32) -> Vec<u8> {
     ihdr.extend_from_slice(&height.to_be_bytes());
     ihdr.extend_from_slice(&[8, 2, 0, 0, 0]);
     chunk(b"IHDR", &ihdr);
+    // The decoder reads the header up to the first data chunk: a few bytes of (not even valid) zlib.
+    chunk(b"IDAT", &[0x78, 0x9c, 0, 0]);
     chunk(b"IEND", &[]);
     png
 }
