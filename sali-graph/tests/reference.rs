@@ -207,15 +207,16 @@ fn reverie_batch_matches_duet() {
 fn step_file_matches_duet() {
     for folder in ["duet-small", "duet-small-reverie"] {
         let mut diffs = Diffs::default();
+        // A missing folder skips that folder only.
         let Some(inputs) = replay(folder, RolloutKind::Episode, &mut diffs) else {
-            return;
+            continue;
         };
         let Some(scene) = scene(folder) else {
-            return;
+            continue;
         };
         let (file, t) = scene.step.clone().expect("scene.step");
         let Some((bytes, meta)) = tensor_file(folder, &file) else {
-            return;
+            continue;
         };
         let st = SafeTensors::deserialize(&bytes).expect("safetensors");
         let mut step_diffs = Diffs::default();

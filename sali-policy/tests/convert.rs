@@ -72,8 +72,10 @@ fn reads_the_fuzz_seed_checkpoint() {
     // fuzz/seeds/make_checkpoint_seed.py: a contiguous 2x3 tensor and a strided view of 2 elements.
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../fuzz/seeds/checkpoint/tiny.pt");
     let tensors = sali_policy::checkpoint::read_state_dict(&path).expect("the seed reads");
-    let values: Vec<(String, Vec<f32>)> =
+    let mut values: Vec<(String, Vec<f32>)> =
         tensors.into_iter().map(|(k, t)| (k, t.flatten_all().and_then(|t| t.to_vec1()).expect("f32"))).collect();
+    // A pickled dict's order is not the state dict's contract (the converter writes keys sorted).
+    values.sort_by(|a, b| a.0.cmp(&b.0));
     assert_eq!(
         values,
         [
@@ -89,7 +91,14 @@ fn a_pickle_claiming_more_elements_than_its_storage_is_refused_before_allocating
     for name in ["huge_shape.pt", "huge_count.pt"] {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data").join(name);
         let err = sali_policy::checkpoint::read_state_dict(&path).expect_err(name);
-        assert!(err.to_string().contains("more elements than its 6-element storage"), "{name}: {err}");
+        // Refused either by candle's shape conversion or by our element count against the storage; both name the
+        // tensor, and neither allocates the claimed size (the test would abort on a 2^40-element buffer).
+        let text = err.to_string();
+        assert!(matches!(err, PolicyError::Checkpoint { .. }) && text.contains("tensor `"), "{name}: {text}");
+        assert!(
+            text.contains("more elements than its 6-element storage") || text.contains("conversion error"),
+            "{name}: {text}"
+        );
     }
 }
 

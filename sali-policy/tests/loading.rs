@@ -108,7 +108,7 @@ fn full_size_keys_match_duet_state_dict() {
         ("r2r_state_dict_keys.txt", Config::default()),
         ("reverie_state_dict_keys.txt", Config { obj_feat_size: 768, ..Config::default() }),
     ] {
-        let Some(path) = shared(&format!("reference/duet-keys/{file}")) else { return };
+        let Some(path) = shared(&format!("reference/duet-keys/{file}")) else { continue };
         let text = std::fs::read_to_string(&path).expect("key list");
         let mut want = std::collections::BTreeMap::new();
         for line in text.lines().filter(|l| !l.starts_with('#') && !l.trim().is_empty()) {

@@ -60,7 +60,7 @@ fn reference(folder: &str) -> Option<PathBuf> {
 fn closed_loop_matches_duet_on_both_folders() {
     for folder in FOLDERS {
         let Some(dir) = reference(folder) else {
-            return;
+            continue;
         };
         let (out, stdout) = check_parity(&dir, &[]);
         assert!(out.status.success(), "{folder}:\n{stdout}\n{}", String::from_utf8_lossy(&out.stderr));

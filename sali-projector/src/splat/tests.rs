@@ -130,8 +130,8 @@ fn reference_tier(
             && r < zmin[pixel] + TOLERANCE_M
         {
             let key = winner_key(class, r, tails[point]);
-            // Equal keys (same class, range and value) give the same guidance: keep the first.
-            if key > keys[pixel] {
+            // The highest class, then the nearest range; the earliest point among equals (whatever the tail holds).
+            if key >> TAIL_BITS > keys[pixel] >> TAIL_BITS {
                 (keys[pixel], winners[pixel]) = (key, point);
             }
         }
@@ -373,5 +373,40 @@ fn tiny_ranges_take_the_scalar_path() {
         let got = splatter.splat(&[&cloud], &[], &target, threads).expect("splat");
         let differ = (0..size.pixels()).filter(|&i| got.semantic()[i] != expected.semantic()[i]).count();
         assert!(got == expected, "{threads:?}: {differ} pixels differ");
+    }
+}
+
+#[test]
+fn ties_go_to_the_earliest_point_whatever_the_channels() {
+    // Three points at the same position (same class, same range, one pixel) with different colours, the brightest
+    // last: RGB alone (the value tail) and RGB with instance ids (the index tail) both keep the first point's RGB.
+    let size = PanoSize::new(64).expect("size");
+    let target = PanoPose::new(Point3::origin(), 0.0).expect("pose");
+    let points = vec![Point3::new(1.0, 2.0, 0.5); 3];
+    let rgb = vec![10, 20, 30, 200, 0, 0, 255, 255, 255];
+    let rgb_only = PointCloud::from_points(points.clone(), vec![5; 3]).unwrap().with_channel(Channel::rgb(rgb.clone()));
+    let with_ids = PointCloud::from_points(points, vec![5; 3])
+        .unwrap()
+        .with_channel(Channel::rgb(rgb))
+        .and_then(|c| c.with_channel(Channel::instance(vec![7, 8, 9])));
+    let (rgb_only, with_ids) = (rgb_only.expect("rgb"), with_ids.expect("rgb + ids"));
+    let mut splatter = Splatter::new(size);
+    for threads in [Threads::Single, Threads::Rayon] {
+        for cloud in [&rgb_only, &with_ids] {
+            let got = splatter.splat(&[cloud], &[], &target, threads).expect("splat");
+            let pixel = (0..size.pixels()).find(|&i| got.valid()[i]).expect("one pixel hit");
+            let rgb = got.rgb().expect("rgb");
+            assert_eq!(
+                &rgb[3 * pixel..3 * pixel + 3],
+                &[10, 20, 30],
+                "{threads:?}, {} channels",
+                cloud.channels().len()
+            );
+            if let Some(ids) = got.channel(crate::INSTANCE) {
+                let ChannelData::U32(ids) = &ids.data else { panic!("instance is u32") };
+                assert_eq!(ids[pixel], 7);
+            }
+            assert!(got == reference_splat(&[cloud], &[], &target, &PixelLocator::new(size)));
+        }
     }
 }

@@ -4,13 +4,24 @@ use super::*;
 
 /// Winner key: class (8 bits) | inverted f32 range (31 bits) | tail (25 bits), where the tail is the inverted
 /// point index ([`KeyTail::Index`]) or the point's value of the only channel ([`KeyTail::Value`]).
-/// The maximum key is the largest class, then the nearest point, then the earliest point (or the largest value):
-/// a total order, so the result does not depend on thread scheduling. 0 means empty (void points never write).
+/// The winner has the largest [`rank`] (class, then nearest range); among equal ranks the earliest point wins in
+/// both tail modes, because the key pass runs in point order and replaces a key only by a strictly higher rank. So
+/// the tail never decides a pixel, and adding a channel cannot change another channel's output. 0 means empty (void
+/// points never write).
 #[inline(always)]
 pub(super) fn winner_key(class: u8, range_m: f32, tail: u64) -> u64 {
     let range_bits = u64::from(range_m.to_bits() & 0x7FFF_FFFF);
     let inverted_range = 0x7FFF_FFFF - range_bits;
-    (u64::from(class) << 56) | (inverted_range << 25) | tail
+    (u64::from(class) << 56) | (inverted_range << TAIL_BITS) | tail
+}
+
+/// Bits of a winner key below its rank (the tail).
+pub(super) const TAIL_BITS: u32 = 25;
+
+/// What decides a pixel: class, then nearest range (the key without its tail); 0 for an empty key.
+#[inline(always)]
+pub(super) fn rank(key: u64) -> u64 {
+    key >> TAIL_BITS
 }
 
 /// The key tail of point `point` of a tier in [`KeyTail::Index`] mode: earlier points rank higher.
@@ -30,12 +41,11 @@ pub(super) struct Tier<'a> {
 /// What the low 25 bits of the winner keys hold.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) enum KeyTail {
-    /// The inverted point index: ties go to the earliest point, and the merge finds each pixel's winner, whose
-    /// channels are then gathered from its source.
+    /// The inverted point index: the merge finds each pixel's winner from it, whose channels are then gathered
+    /// from its source.
     Index,
-    /// The point's element of the only channel, which fits in 24 bits (RGB, say): ties go to the larger value
-    /// (as Pathdreamer's per-channel maximum would pick among equals), and the merge reads the channel straight
-    /// from the key, with no gather.
+    /// The point's element of the only channel, which fits in 24 bits (RGB, say): the merge reads the channel
+    /// straight from the key, with no gather (ties still go to the earliest point, see [`winner_key`]).
     Value { components: usize },
 }
 
@@ -199,8 +209,9 @@ pub(super) fn locate_tier(
     }
 }
 
-/// `keys[p] = max(keys[p], key)` for every point of a source within the tolerance of its pixel's front surface;
-/// `tails(first, out)` sets the key tails of the source's points `first..first + out.len()`.
+/// `keys[p] = key` for every point of a source within the tolerance of its pixel's front surface whose [`rank`] is
+/// higher than the pixel's key so far (so the earliest of equal ranks stays); `tails(first, out)` sets the key tails
+/// of the source's points `first..first + out.len()`.
 #[inline(always)]
 pub(super) fn key_pass(points: TierPoints<'_>, zmin: &[f32], keys: &mut [u64], tails: impl Fn(usize, &mut [u64])) {
     let TierPoints { pixels, ranges, classes } = points;
@@ -221,7 +232,8 @@ pub(super) fn key_pass(points: TierPoints<'_>, zmin: &[f32], keys: &mut [u64], t
             let front = r < zmin[p] + TOLERANCE_M;
             // Points that cannot write go to the spare slot, so no branch is needed here; whether a point is in
             // front is data-dependent, so a select, not a branch.
-            keys[p] = keys[p].max(std::hint::select_unpredictable(front, key, 0));
+            let key = std::hint::select_unpredictable(front, key, 0);
+            keys[p] = std::hint::select_unpredictable(rank(key) > rank(keys[p]), key, keys[p]);
         }
     }
 }
