@@ -2,9 +2,11 @@
 //!
 //! Each target's corpus (`fuzz/corpus/<target>`, not committed) is seeded from the committed fixtures, from small
 //! files written here (PNGs, a tiny model's safetensors, a config) and from `fuzz/seeds/` and `fuzz/regressions/`
-//! (inputs that once crashed a reader; `xtask/tests/fuzz_regressions.rs` replays them in the normal suite). The
-//! targets are built without a sanitizer (the crates deny `unsafe`; what is left to find is panics, overflows with
-//! debug assertions on, hangs and allocations) and run under libFuzzer's memory and time limits.
+//! (inputs that once crashed a reader; the reader's own tests replay them in the normal suite, e.g.
+//! `sali-policy/tests/convert.rs` for `fuzz/regressions/checkpoint`). The targets are built without a
+//! sanitizer (`unsafe` is denied workspace-wide; the two allowed blocks, a weights mmap and a prefetch hint, touch no
+//! parsed input), so what is left to find is panics, overflows with debug assertions on, hangs and allocations, under
+//! libFuzzer's memory and time limits.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
