@@ -1,7 +1,7 @@
 //! Write a procedural world: `cargo run -p sali-env --release --example gen_world -- --out DIR --seed N`.
 //!
-//! This is the `cargo xtask gen-world` task (`xtask/src/gen_world.rs`) compiled as an example, so the world can be
-//! regenerated before the xtask binary wires it in.
+//! This is the `cargo xtask gen-world` task (`xtask/src/gen_world.rs`) compiled as an example, so that a release
+//! build of it can be timed without building xtask's other dependencies.
 
 #[path = "../../xtask/src/gen_world.rs"]
 mod gen_world;

@@ -94,8 +94,8 @@ struct FastRecord<'a> {
     unobstructed: Vec<bool>,
 }
 
-/// A hand-written reader for the connectivity schema, about 4x faster than serde_json on these files (which are
-/// mostly two N x N boolean matrices). It accepts only plain, valid JSON of the exact schema (no string escapes, known
+/// A hand-written reader for the connectivity schema, faster than serde_json on these files (which are mostly two
+/// N x N boolean matrices) because it matches the booleans as bytes instead of through serde's visitor. It accepts only plain, valid JSON of the exact schema (no string escapes, known
 /// keys) and returns `None` for anything else, in which case the caller parses with serde_json, which then accepts the
 /// file or reports the error with its position. Numbers are validated against JSON's grammar and converted with
 /// `str::parse::<f64>`, which rounds correctly like Python's `float()`.

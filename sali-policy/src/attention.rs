@@ -1,11 +1,11 @@
 //! CPU kernel for `softmax(q k^T * scale + mask) v` over DUET's short sequences (8–45 tokens).
 //!
 //! With so few tokens, candle's path (two batched matmuls, a softmax, three copies for the head
-//! split and merge) costs ~220 µs per 36-token layer for ~4 MFLOP of work. Here each (sample, head)
+//! split and merge) spends far longer on copies and dispatch than on the arithmetic. Here each (sample, head)
 //! is one rayon task: it gathers its q, k, v rows through their strides (split-head views need no
 //! copy beforehand), runs `q k^T` and `p v` through the packed Linear kernel (one panel each up to
 //! 64 keys, so inline in the task) with a `pulp` softmax between, and the results are written straight into the
-//! merged `[B, Lq, H * dh]`. ~106 µs per such layer on 2 threads; no `unsafe`.
+//! merged `[B, Lq, H * dh]`, so no head is copied twice and no intermediate tensor is allocated; no `unsafe`.
 
 use candle_core::{CpuStorage, DType, Layout, Storage, Tensor};
 use pulp::{Arch, Simd, WithSimd};

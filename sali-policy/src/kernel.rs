@@ -198,7 +198,7 @@ impl WithSimd for PanelTask<'_> {
         // Rows per tile: 6 x 4 accumulators fill AVX-512's 32 registers; narrower ISAs have 16.
         let tile_rows = if S::F32_LANES >= 16 { 6 } else { 3 };
         // A block of K_BLOCK panel rows (16 KiB) stays in L1 while every row tile uses it, so the
-        // panel comes from memory once while the FMAs run (no prefetch intrinsics without unsafe).
+        // panel comes from memory once; the tiles prefetch the next block into L2 meanwhile.
         for k0 in (0..in_dim).step_by(K_BLOCK) {
             let k1 = (k0 + K_BLOCK).min(in_dim);
             let block = Block { k0, k1, first: k0 == 0, panel: &panel[k0 * PANEL..k1 * PANEL] };

@@ -491,7 +491,7 @@ pub fn extend_neg_masks(masks: &Tensor) -> Result<Tensor> {
 
 /// Exact-form GELU `0.5 x (1 + erf(x / sqrt 2))` (PyTorch's default, not the tanh one).
 ///
-/// candle's `gelu_erf` evaluates erf in f64 at ~20 ns per element; on the CPU in f32 this uses
+/// candle's `gelu_erf` evaluates erf in f64, element by element; on the CPU in f32 this uses
 /// [`kernel::gelu_erf`] (Abramowitz-Stegun erf, |error| <= 1.5e-7), far inside the parity
 /// tolerances (the tanh form is off by 1e-4). Linear layers fuse it instead ([`Linear::forward_gelu`]).
 pub fn gelu(x: &Tensor) -> Result<Tensor> {

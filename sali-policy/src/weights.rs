@@ -79,7 +79,7 @@ impl Weights {
             });
         }
         // SAFETY: the file is mapped read-only; like every mmap user we rely on nobody truncating it
-        // while the model is alive. This is the one unsafe block of the crate.
+        // while the model is alive. One of the crate's two unsafe blocks (the other: `kernel::prefetch_l2`).
         #[allow(unsafe_code)]
         let st = unsafe { MmapedSafetensors::new(path) }
             .map_err(|e| PolicyError::Safetensors { path: path.to_path_buf(), message: e.to_string() })?;

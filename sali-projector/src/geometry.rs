@@ -381,8 +381,8 @@ impl PixelLocator {
     /// `atan2` approximation ([`heading_coordinate`], [`polar_coordinate`]) with a proven error bound: where
     /// the continuous pixel coordinate is farther than that bound from a pixel border, the exact border tests
     /// of `locate` cannot disagree with it, so the truncated approximation *is* `locate`'s pixel. The other
-    /// points (1 in 840 at 256×512, 1 in 360 at 512×1024 and 1 in 180 at 1024×2048 in the benchmark scene) go
-    /// through `locate`'s scalar loops.
+    /// points, the few within the bound of a border (a share that grows with the width), go through `locate`'s
+    /// scalar loops.
     /// Every step is branch-free arithmetic that the compiler vectorises inside a `pulp` dispatch; no table
     /// is read per point.
     #[inline(always)]

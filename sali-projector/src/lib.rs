@@ -48,9 +48,8 @@ pub use synthetic::{Block, BoxRoom, RayHit};
 
 /// How much of the machine a call may use; both give bit-identical results.
 ///
-/// The default is `Single`: with rayon only the pixel lookup runs in parallel (the z-buffer passes stay
-/// sequential), which on a 2-core machine gained 4–13 % (criterion means, 256x512: 2.10 vs 2.42 ms; 512x1024:
-/// 8.29 vs 8.62 ms), less than running two splats side by side would.
+/// The default is `Single`: with rayon only the pixel lookup runs in parallel (the z-buffer passes are sequential
+/// scatters), so a second core helps one splat less than it helps a second splat run beside it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Threads {
     /// On the calling thread.

@@ -3,8 +3,9 @@
 //! Each target's corpus (`fuzz/corpus/<target>`, not committed) is seeded from the committed fixtures, from small
 //! files written here (PNGs, a tiny model's safetensors, a config) and from `fuzz/seeds/` and `fuzz/regressions/`
 //! (inputs that once crashed a reader; `xtask/tests/fuzz_regressions.rs` replays them in the normal suite). The
-//! targets are built without a sanitizer (the crates deny `unsafe`; what is left to find is panics, overflows with
-//! debug assertions on, hangs and allocations) and run under libFuzzer's memory and time limits.
+//! targets are built without a sanitizer (the crates deny `unsafe` except sali-policy's read-only mmap of a weights
+//! file and its prefetch hint, which cannot fault; what is left to find is panics, overflows with debug assertions on,
+//! hangs and allocations) and run under libFuzzer's memory and time limits.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
