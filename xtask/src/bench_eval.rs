@@ -3,7 +3,7 @@
 //! Each run starts from the files on disk (annotations, submission, connectivity) and ends with the summary, as a
 //! user's `sali-eval` call does. The submission follows the annotated paths (the "shortest" agent). With
 //! `--write-submissions DIR` the same submissions are written out so that the official evaluator can be timed on
-//! exactly the same input (see the README's benchmark section).
+//! exactly the same input (`docs/benchmarks.md#sali-eval` says how the peers were run).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
