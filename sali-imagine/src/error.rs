@@ -31,10 +31,13 @@ pub enum ImagineError {
     /// A metric is mathematically undefined for these inputs (e.g. Pearson correlation of a constant image).
     #[error("{what}: undefined: {reason}")]
     Undefined { what: &'static str, reason: &'static str },
+    /// A history frame given to the tree cannot be used.
+    #[error("history frame {frame}: {reason}")]
+    History { frame: usize, reason: String },
     /// An error inside a candle computation.
     #[error("candle: {0}")]
     Candle(#[from] candle_core::Error),
-    /// An error from the projector (reading guidance).
+    /// An error from the projector (building guidance for the tree).
     #[error("projector: {0}")]
     Projector(#[from] sali_projector::ProjectorError),
 }

@@ -39,6 +39,7 @@ mod nn;
 pub mod quality;
 mod room;
 mod spade;
+mod tree;
 mod waypoint;
 
 pub use error::{ImagineError, Result};
@@ -51,6 +52,10 @@ pub use room::{ObjectWeights, RoomConfig, RoomTypeModel, argmax_classes, refine,
 pub use spade::{
     Conditioning, Discriminator, DiscriminatorConfig, GeneratorLoss, GeneratorLossWeights, PerceptualFeatures,
     SpadeConfig, SpadeGenerator, discriminator_loss, generator_loss,
+};
+pub use tree::{
+    ImaginationModels, ImaginationTree, ImaginedNode, ImaginedPano, RoomRefinement, TreeConfig, WaypointSource,
+    rgbd_tensor,
 };
 pub use waypoint::{
     ANGLE_BINS, DIST_BINS, GtHeatmap, HEATMAP_OFFSET, NmsConfig, OutOfRange, RowDivision, SECTORS, Waypoint,

@@ -639,3 +639,114 @@ mod quality {
         assert!(matches!(waypoint_scores(&[(0.0, 1.0)], &[]), Err(ImagineError::Empty { over: "ground truth", .. })));
     }
 }
+
+mod tree {
+    use super::*;
+    use nalgebra::Point3;
+    use sali_projector::{BoxRoom, PanoFrame, PanoPose, PanoSize};
+
+    const H: usize = 8;
+
+    fn models(with_optional: bool) -> ImaginationModels {
+        let vm = VarMap::new();
+        let vb = trainable_vb(&vm, 21, &dev());
+        let inpaint =
+            Inpainter::load(vb.pp("inpaint"), &InpaintConfig { classes: 42, ..InpaintConfig::tiny() }).unwrap();
+        let spade = SpadeGenerator::load(vb.pp("spade"), &SpadeConfig { classes: 42, ..SpadeConfig::tiny() }).unwrap();
+        let room = with_optional.then(|| {
+            let m = RoomTypeModel::load(vb.pp("room"), &RoomConfig { classes: 42, ..RoomConfig::tiny(3) }).unwrap();
+            let w: Vec<f32> = (0..3 * 42).map(|i| (i % 5) as f32 * 0.25).collect();
+            (m, ObjectWeights::new(3, 42, w).unwrap())
+        });
+        let waypoint = with_optional.then(|| {
+            WaypointModel::load(vb.pp("waypoint"), &WaypointConfig { height: H, levels: 0, ..WaypointConfig::tiny() })
+                .unwrap()
+        });
+        ImaginationModels { inpaint, room, spade, waypoint }
+    }
+
+    fn history() -> Vec<PanoFrame> {
+        let room = BoxRoom::new(Point3::new(-3.0, -2.0, 0.0), Point3::new(3.0, 4.0, 2.8));
+        let size = PanoSize::new(H).unwrap();
+        [(0.0, 0.0), (0.0, 1.0)]
+            .iter()
+            .map(|&(x, y)| room.render(size, PanoPose::world_aligned(Point3::new(x, y, 1.5)).unwrap()).unwrap())
+            .collect()
+    }
+
+    fn neighbours() -> Vec<Point3<f64>> {
+        vec![Point3::new(0.0, 1.0, 1.5), Point3::new(1.5, 2.0, 1.5)]
+    }
+
+    #[test]
+    fn full_tree_is_deterministic_and_well_formed() {
+        let cfg = TreeConfig { per_step_cap: 3, seed: 4, ..Default::default() };
+        let tree = ImaginationTree::new(models(true), cfg).unwrap();
+        let nodes = tree.imagine(&history(), &neighbours()).unwrap();
+        assert_eq!(nodes, tree.imagine(&history(), &neighbours()).unwrap());
+        let step1: Vec<_> = nodes.iter().filter(|n| n.step == 1).collect();
+        assert_eq!(step1.len(), 2);
+        assert_eq!(step1.iter().map(|n| n.neighbour).collect::<Vec<_>>(), vec![Some(0), Some(1)]);
+        let step2: Vec<_> = nodes.iter().filter(|n| n.step == 2).collect();
+        assert!(!step2.is_empty() && step2.len() <= 3, "{}", step2.len());
+        for n in &nodes {
+            assert_eq!(n.panorama.rgb.len(), 3 * 2 * H * H);
+            assert!(n.panorama.depth_m.iter().all(|d| *d > 0.0 && *d < 10.0));
+            assert!(n.panorama.room.is_some_and(|r| r < 3));
+            if let Some(p) = n.parent {
+                assert_eq!(nodes[p].step + 1, n.step);
+                let d = (n.position - nodes[p].position).norm();
+                assert!((0.25..=3.0 + 1e-9).contains(&d), "{d}");
+            }
+        }
+        // The neighbour at a history pose sees almost everything; holes appear elsewhere.
+        let seen = nodes[0].panorama.guidance_valid.iter().filter(|v| **v).count();
+        assert!(seen > H * 2 * H * 3 / 4, "{seen}");
+    }
+
+    #[test]
+    fn switches_off_random_waypoints_and_seeds() {
+        let random = WaypointSource::Random { count: 3, mean_distance_m: 2.0 };
+        let cfg = TreeConfig {
+            room: RoomRefinement::Off,
+            waypoints: random,
+            per_step_cap: 10,
+            seed: 1,
+            ..Default::default()
+        };
+        let tree = ImaginationTree::new(models(false), cfg).unwrap();
+        let nodes = tree.imagine(&history(), &neighbours()).unwrap();
+        let step2: Vec<_> = nodes.iter().filter(|n| n.step == 2).collect();
+        assert_eq!(step2.len(), 6);
+        for n in &step2 {
+            let d = (n.position - nodes[n.parent.unwrap()].position).norm();
+            assert!((d - 2.0).abs() < 1e-9);
+            assert!(n.panorama.room.is_none());
+        }
+        let other = ImaginationTree::new(models(false), TreeConfig { seed: 2, ..cfg }).unwrap();
+        let moved = other.imagine(&history(), &neighbours()).unwrap();
+        assert_ne!(moved[2].position, nodes[2].position);
+        // M = 0 is reality only.
+        let none = ImaginationTree::new(models(false), TreeConfig { steps: 0, ..cfg }).unwrap();
+        assert!(none.imagine(&history(), &neighbours()).unwrap().is_empty());
+    }
+
+    #[test]
+    fn bad_setups_are_typed_errors() {
+        let e = ImaginationTree::new(models(false), TreeConfig::default()).unwrap_err();
+        assert!(matches!(e, ImagineError::Config { model: "tree", field: "room", .. }), "{e}");
+        let random = WaypointSource::Random { count: 1, mean_distance_m: 1.0 };
+        let cfg = TreeConfig { room: RoomRefinement::Off, waypoints: random, ..Default::default() };
+        let tree = ImaginationTree::new(models(false), cfg).unwrap();
+        let e = tree.imagine(&[], &neighbours()).unwrap_err();
+        assert!(matches!(e, ImagineError::History { frame: 0, .. }), "{e}");
+        let mut frames = history();
+        let f = &frames[1];
+        let mut depth = f.depth_m().to_vec();
+        depth[5] = f32::NAN;
+        frames[1] = PanoFrame::new(f.size(), *f.pose(), depth, f.semantic().to_vec()).unwrap();
+        let e = tree.imagine(&frames, &neighbours()).unwrap_err();
+        assert!(matches!(e, ImagineError::History { frame: 1, .. }), "{e}");
+        assert!(e.to_string().contains("pixel 5"), "{e}");
+    }
+}
