@@ -19,6 +19,9 @@ pub enum ImagineError {
     /// A value is NaN, infinite or outside its documented range.
     #[error("{what}: bad value at index {index}: {value}")]
     BadValue { what: &'static str, index: usize, value: f64 },
+    /// A tensor given to a model holds NaN or an infinity (flat index of the first one).
+    #[error("{model}: input `{input}` has a non-finite value {value} at flat index {index}")]
+    NonFinite { model: &'static str, input: &'static str, index: usize, value: f64 },
     /// An id (room type, semantic class) is outside the table it indexes.
     #[error("{what}: id {id} out of range (have {len})")]
     UnknownId { what: &'static str, id: usize, len: usize },
@@ -59,5 +62,18 @@ pub(crate) fn check_dims(
     } else {
         let exp: Vec<String> = expected.iter().map(|e| e.map_or("_".to_string(), |v| v.to_string())).collect();
         Err(ImagineError::Shape { model, input, expected: format!("[{}]", exp.join(", ")), got: got.to_vec() })
+    }
+}
+
+/// Checks that every value of `t` is finite (one reduction: NaN or ±inf make the sum non-finite; a finite sum
+/// can only overflow for values near f32::MAX, which no model input has).
+pub(crate) fn check_finite(model: &'static str, input: &'static str, t: &candle_core::Tensor) -> Result<()> {
+    let s = t.abs()?.sum_all()?.to_dtype(candle_core::DType::F64)?.to_scalar::<f64>()?;
+    if s.is_finite() {
+        Ok(())
+    } else {
+        let flat = t.flatten_all()?.to_dtype(candle_core::DType::F32)?.to_vec1::<f32>()?;
+        let index = flat.iter().position(|v| !v.is_finite()).unwrap_or(0);
+        Err(ImagineError::NonFinite { model, input, index, value: flat.get(index).copied().unwrap_or(f32::NAN) as f64 })
     }
 }

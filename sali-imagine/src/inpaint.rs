@@ -7,7 +7,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::error::{ImagineError, Result, check_dims};
+use crate::error::{ImagineError, Result, check_dims, check_finite};
 use crate::nn::{Conv, ConvNormAct, ConvSpec, ResBlock, one_hot_channels, sigmoid, upsample2, weights};
 
 const MODEL: &str = "inpaint";
@@ -299,6 +299,7 @@ impl Inpainter {
     pub fn forward(&self, x: &Tensor) -> Result<InpaintOutput> {
         let h = self.cfg.height;
         check_dims(MODEL, "structure", x, &[None, Some(self.cfg.input_channels()), Some(h), Some(2 * h)])?;
+        check_finite(MODEL, "structure", x)?;
         let mut skips = vec![self.stem.forward(x)?];
         for (conv, res) in &self.down {
             let y = res.forward(&conv.forward(skips.last().expect("stem pushed"))?)?;
@@ -337,6 +338,7 @@ pub fn inpaint_loss(
     let (b, k, h, w) = out.logits.dims4()?;
     check_dims(MODEL, "target_semantics", target_semantics, &[Some(b), Some(h), Some(w)])?;
     check_dims(MODEL, "target_depth", target_depth, &[Some(b), Some(1), Some(h), Some(w)])?;
+    check_finite(MODEL, "target_depth", target_depth)?;
     let cross_entropy = cross_entropy_2d(&out.logits, target_semantics, k)?;
     let valid = target_depth.gt(0.0)?.to_dtype(DType::F32)?;
     let count = valid.sum_all()?.to_scalar::<f32>()?;

@@ -5,7 +5,7 @@ use candle_core::{DType, Device, Tensor};
 use candle_nn::VarBuilder;
 use serde::{Deserialize, Serialize};
 
-use crate::error::{ImagineError, Result, check_dims};
+use crate::error::{ImagineError, Result, check_dims, check_finite};
 use crate::nn::{ConvNormAct, ConvSpec, Linear, weights};
 
 const MODEL: &str = "room";
@@ -112,6 +112,8 @@ impl RoomTypeModel {
         check_dims(MODEL, "semantics", semantics, &[None, Some(self.cfg.classes), Some(h), Some(2 * h)])?;
         let b = semantics.dim(0)?;
         check_dims(MODEL, "depth", depth, &[Some(b), Some(1), Some(h), Some(2 * h)])?;
+        check_finite(MODEL, "semantics", semantics)?;
+        check_finite(MODEL, "depth", depth)?;
         let f = Tensor::cat(&[self.semantic.forward(semantics)?, self.depth.forward(depth)?], 1)?;
         self.head.forward(&self.fuse.forward(&f)?.relu()?)
     }

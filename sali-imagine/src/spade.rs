@@ -8,7 +8,7 @@ use candle_core::{Device, Tensor};
 use candle_nn::{Init, VarBuilder};
 use serde::{Deserialize, Serialize};
 
-use crate::error::{ImagineError, Result, check_dims};
+use crate::error::{ImagineError, Result, check_dims, check_finite};
 use crate::nn::{Conv, ConvSpec, Pad, instance_norm, leaky_relu, resize_nearest, upsample2, weights};
 
 const GEN: &str = "spade";
@@ -254,6 +254,9 @@ impl SpadeGenerator {
         let b = cond.structure.dim(0)?;
         check_dims(GEN, "guide_rgb", &cond.guide_rgb, &[Some(b), Some(3), Some(h), Some(2 * h)])?;
         check_dims(GEN, "guide_mask", &cond.guide_mask, &[Some(b), Some(1), Some(h), Some(2 * h)])?;
+        check_finite(GEN, "structure", &cond.structure)?;
+        check_finite(GEN, "guide_rgb", &cond.guide_rgb)?;
+        check_finite(GEN, "guide_mask", &cond.guide_mask)?;
         let (th, tw) = (h >> self.cfg.upsamples, (2 * h) >> self.cfg.upsamples);
         let guide = Tensor::cat(&[&cond.guide_rgb.broadcast_mul(&cond.guide_mask)?, &cond.guide_mask], 1)?;
         let mut x = self.head.forward(&resize_nearest(&guide, th, tw)?)?;
@@ -390,6 +393,7 @@ impl Discriminator {
     /// patch logit map.
     pub fn forward(&self, x: &Tensor) -> Result<Vec<Vec<Tensor>>> {
         check_dims(DIS, "image", x, &[None, Some(self.cfg.in_channels), None, None])?;
+        check_finite(DIS, "image", x)?;
         let mut out = Vec::with_capacity(self.scales.len());
         let mut y = x.clone();
         for (s, d) in self.scales.iter().enumerate() {

@@ -6,7 +6,7 @@ use candle_core::{D, Device, Tensor};
 use candle_nn::VarBuilder;
 use serde::{Deserialize, Serialize};
 
-use crate::error::{ImagineError, Result, check_dims};
+use crate::error::{ImagineError, Result, check_dims, check_finite};
 use crate::nn::{ConvNormAct, ConvSpec, LayerNorm, Linear, weights};
 
 const MODEL: &str = "waypoint";
@@ -189,6 +189,7 @@ impl WaypointModel {
     pub fn forward(&self, rgbd: &Tensor) -> Result<Tensor> {
         let h = self.cfg.height;
         check_dims(MODEL, "rgbd", rgbd, &[None, Some(4), Some(h), Some(2 * h)])?;
+        check_finite(MODEL, "rgbd", rgbd)?;
         let b = rgbd.dim(0)?;
         let mut y = rgbd.clone();
         for l in &self.encoder {
@@ -216,6 +217,7 @@ pub fn waypoint_loss(logits: &Tensor, target: &Tensor) -> Result<Tensor> {
     let b = logits.dim(0)?;
     check_dims(MODEL, "logits", logits, &[None, Some(ANGLE_BINS), Some(DIST_BINS)])?;
     check_dims(MODEL, "target", target, &[Some(b), Some(ANGLE_BINS), Some(DIST_BINS)])?;
+    check_finite(MODEL, "target", target)?;
     Ok(((logits - target)?.sqr()?.sum_all()? / (b * ANGLE_BINS) as f64)?)
 }
 

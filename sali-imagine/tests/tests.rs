@@ -241,6 +241,9 @@ mod room {
         let losses = train(&vm, 3e-2, 20, || room_loss(&m.forward(&sem, &depth)?, &labels));
         assert_falls(&losses, 0.5);
         assert!(matches!(room_loss(&logits, &[0, 1, 7]), Err(ImagineError::UnknownId { id: 7, .. })));
+        let inf = (&depth * f64::INFINITY).unwrap();
+        let e = m.forward(&sem, &inf).unwrap_err();
+        assert!(matches!(e, ImagineError::NonFinite { model: "room", input: "depth", index: 0, .. }), "{e}");
         let e = m.forward(&sem, &depth.narrow(0, 0, 2).unwrap()).unwrap_err();
         assert!(matches!(e, ImagineError::Shape { model: "room", input: "depth", .. }), "{e}");
     }
@@ -534,6 +537,11 @@ mod waypoint {
         assert!(!wps.is_empty() && wps.len() <= 5);
         let e = m.forward(&x.narrow(1, 0, 3).unwrap()).unwrap_err();
         assert!(matches!(e, ImagineError::Shape { model: "waypoint", input: "rgbd", .. }), "{e}");
+        let mut v = x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        v[17] = f32::NAN;
+        let nan = Tensor::from_vec(v, x.dims(), &dev()).unwrap();
+        let e = m.forward(&nan).unwrap_err();
+        assert!(matches!(e, ImagineError::NonFinite { model: "waypoint", input: "rgbd", index: 17, .. }), "{e}");
         let e = waypoint_loss(&logits, &target.narrow(1, 0, 60).unwrap()).unwrap_err();
         assert!(matches!(e, ImagineError::Shape { input: "target", .. }), "{e}");
     }
