@@ -194,8 +194,9 @@ impl Conv {
     }
 }
 
-/// Unpadded convolution as im2col (shifted views stacked) and one matrix product. candle 0.11's CPU conv2d is
-/// a direct loop (about 2 GMAC/s here); gemm is an order of magnitude faster, and every op used has a backward.
+/// Unpadded convolution as im2col (one gather of every kernel tap) and one matrix product. candle 0.11's CPU
+/// conv2d is a direct loop (about 2 GMAC/s here, and its backward is slower still); the gather's backward is a
+/// single scatter-add, and gemm is an order of magnitude faster.
 pub fn conv_im2col(x: &Tensor, weight: &Tensor, stride: usize) -> Result<Tensor> {
     let (b, c, hp, wp) = x.dims4()?;
     let (o, ci, k, _) = weight.dims4()?;
@@ -208,25 +209,24 @@ pub fn conv_im2col(x: &Tensor, weight: &Tensor, stride: usize) -> Result<Tensor>
         });
     }
     let (ho, wo) = ((hp - k) / stride + 1, (wp - k) / stride + 1);
-    if k == 1 && stride == 1 {
-        return Ok(weight.reshape((o, c))?.broadcast_matmul(&x.reshape((b, c, hp * wp))?)?.reshape((b, o, ho, wo))?);
-    }
-    // Room for the strided reshape below: rows dy … dy + stride·ho − 1 must exist.
-    let (need_h, need_w) = (k - 1 + stride * ho, k - 1 + stride * wo);
-    let x = x.pad_with_zeros(2, 0, need_h.saturating_sub(hp))?.pad_with_zeros(3, 0, need_w.saturating_sub(wp))?;
-    let mut cols = Vec::with_capacity(k * k);
-    for dy in 0..k {
-        for dx in 0..k {
-            let v = x.narrow(2, dy, stride * ho)?.narrow(3, dx, stride * wo)?;
-            let v = if stride > 1 {
-                v.reshape((b, c, ho, stride, wo, stride))?.narrow(3, 0, 1)?.narrow(5, 0, 1)?.reshape((b, c, ho, wo))?
-            } else {
-                v
-            };
-            cols.push(v);
+    let n = ho * wo;
+    let flat = x.reshape((b, c, hp * wp))?;
+    let cols = if k == 1 && stride == 1 {
+        flat
+    } else {
+        // Tap (dy, dx) of output pixel (oy, ox) reads input (oy·stride + dy, ox·stride + dx); taps major.
+        let mut idx = Vec::with_capacity(k * k * n);
+        for dy in 0..k {
+            for dx in 0..k {
+                for oy in 0..ho {
+                    let row = (oy * stride + dy) * wp + dx;
+                    idx.extend((0..wo).map(|ox| (row + ox * stride) as u32));
+                }
+            }
         }
-    }
-    let cols = Tensor::stack(&cols, 2)?.reshape((b, c * k * k, ho * wo))?;
+        let idx = Tensor::from_vec(idx, k * k * n, x.device())?;
+        flat.index_select(&idx, 2)?.reshape((b, c * k * k, n))?
+    };
     Ok(weight.reshape((o, c * k * k))?.broadcast_matmul(&cols)?.reshape((b, o, ho, wo))?)
 }
 
