@@ -46,6 +46,59 @@ fn finite(what: &'static str, xs: &[f32]) -> Result<()> {
     }
 }
 
+/// The projection baseline's hole filling: every invalid pixel takes the values of its nearest valid pixel on
+/// the panorama grid (width wraps, height does not). Nearest is found by propagating source pixels through
+/// 8-neighbours and keeping the Euclidean-closest source seen (vector propagation; exact except in rare
+/// diagonal ties); ties go to the earlier source in row-major order. `values` has `channels` values per pixel.
+/// All pixels invalid is [`ImagineError::Empty`].
+pub fn fill_holes_nearest<T: Copy>(values: &[T], valid: &[bool], height: usize, channels: usize) -> Result<Vec<T>> {
+    let w = 2 * height;
+    let n = height * w;
+    same_len("fill holes valid", valid.len(), n)?;
+    same_len("fill holes values", values.len(), n * channels)?;
+    let dist2 = |a: usize, b: usize| -> i64 {
+        let (ay, ax, by, bx) = ((a / w) as i64, (a % w) as i64, (b / w) as i64, (b % w) as i64);
+        let dx = (ax - bx).abs();
+        let dx = dx.min(w as i64 - dx);
+        (ay - by).pow(2) + dx * dx
+    };
+    let mut source: Vec<Option<usize>> = (0..n).map(|i| valid[i].then_some(i)).collect();
+    let mut queue: std::collections::VecDeque<usize> = (0..n).filter(|&i| valid[i]).collect();
+    if queue.is_empty() {
+        return Err(ImagineError::Empty { what: "fill holes", over: "valid pixels" });
+    }
+    while let Some(p) = queue.pop_front() {
+        let s = source[p].expect("queued pixels have a source");
+        let (py, px) = ((p / w) as i64, (p % w) as i64);
+        for (dy, dx) in [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)] {
+            let y = py + dy;
+            if y < 0 || y >= height as i64 {
+                continue;
+            }
+            let q = y as usize * w + (px + dx).rem_euclid(w as i64) as usize;
+            let better = match source[q] {
+                None => true,
+                Some(t) => {
+                    let (ds, dt) = (dist2(q, s), dist2(q, t));
+                    ds < dt || (ds == dt && s < t)
+                }
+            };
+            if better && !valid[q] {
+                source[q] = Some(s);
+                queue.push_back(q);
+            }
+        }
+    }
+    let mut out = values.to_vec();
+    for (i, s) in source.iter().enumerate() {
+        let s = s.expect("the grid is connected");
+        for c in 0..channels {
+            out[i * channels + c] = values[s * channels + c];
+        }
+    }
+    Ok(out)
+}
+
 /// PSNR in dB of images with values in [0, `peak`], channel-interleaved (`channels` values per pixel; the
 /// region is per pixel). Identical images give `f64::INFINITY`.
 pub fn psnr(pred: &[f32], target: &[f32], channels: usize, peak: f64, region: Region) -> Result<f64> {

@@ -506,3 +506,30 @@ pub fn generator_loss(
     }
     Ok(GeneratorLoss { total, gan, feature_matching: fm, l1, perceptual })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spectral_norm_power_iteration_by_hand() {
+        // W = diag(3, 1) as a 1×1 conv; σ_max = 3. From u = (1, 1): v ∝ (3, 1), Wv ∝ (9, 1),
+        // σ₁ = √82/√10 ≈ 2.8636; the iteration then converges to 3 (error ∝ (1/3)^2k).
+        let dev = Device::Cpu;
+        let mut t = std::collections::HashMap::new();
+        t.insert("weight".to_string(), Tensor::from_vec(vec![3f32, 0., 0., 1.], (2, 2, 1, 1), &dev).unwrap());
+        t.insert("bias".to_string(), Tensor::zeros(2, candle_core::DType::F32, &dev).unwrap());
+        t.insert("weight_u".to_string(), Tensor::from_vec(vec![1f32, 1.], 2, &dev).unwrap());
+        let spec = ConvSpec { in_channels: 2, out_channels: 2, kernel: 1, stride: 1, pad: Pad::Zeros(0), bias: true };
+        let sn = SnConv::load(crate::nn::tensors_vb(t, &dev), spec).unwrap();
+        let x = Tensor::from_vec(vec![1f32, 0.], (1, 2, 1, 1), &dev).unwrap();
+        let y0 = |t: Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap()[0];
+        let first = y0(sn.forward(&x).unwrap());
+        assert!((first - 3.0 / (82f32.sqrt() / 10f32.sqrt())).abs() < 1e-5, "{first}");
+        let mut last = first;
+        for _ in 0..10 {
+            last = y0(sn.forward(&x).unwrap());
+        }
+        assert!((last - 1.0).abs() < 1e-5, "{last}");
+    }
+}

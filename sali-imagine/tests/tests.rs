@@ -634,6 +634,24 @@ mod quality {
     }
 
     #[test]
+    fn hole_filling_takes_the_nearest_valid_pixel() {
+        // 2 × 4 panorama, row-major; valid pixels 0 (row 0, col 0) and 6 (row 1, col 2).
+        let valid = [true, false, false, false, false, false, true, false];
+        let values: Vec<u8> = (0..8).map(|i| 10 * i as u8).collect();
+        let filled = fill_holes_nearest(&values, &valid, 2, 1).unwrap();
+        // (0, 2) is 1 from pixel 6 and 2 from pixel 0; (0, 3) wraps to col 0 (1 away); (1, 1) is 1 from pixel 6
+        // and √2 from pixel 0; (1, 0) is 1 from pixel 0.
+        assert_eq!(filled, vec![0, 0, 60, 0, 0, 60, 60, 60]);
+        // Two channels per pixel follow their pixel.
+        let rgb: Vec<u8> = (0..16).collect();
+        let f2 = fill_holes_nearest(&rgb, &valid, 2, 2).unwrap();
+        assert_eq!(&f2[2..4], &[0, 1]);
+        assert_eq!(&f2[10..12], &[12, 13]);
+        assert!(matches!(fill_holes_nearest(&values, &[false; 8], 2, 1), Err(ImagineError::Empty { .. })));
+        assert!(matches!(fill_holes_nearest(&values, &valid[..4], 2, 1), Err(ImagineError::LengthMismatch { .. })));
+    }
+
+    #[test]
     fn waypoint_scores_by_hand() {
         use std::f64::consts::FRAC_PI_2;
         let s = waypoint_scores(&[(0.0, 1.0)], &[(0.0, 2.0), (FRAC_PI_2, 1.0)]).unwrap();
