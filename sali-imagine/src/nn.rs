@@ -1,6 +1,7 @@
 //! Building blocks shared by the four models: seeded trainable weights, panorama convolutions (circular along
 //! the width, zeros along the height, as Pathdreamer's `PadLayer`), normalisations and activations built from
-//! differentiable candle primitives only (candle-nn's fused CPU kernels have no backward pass).
+//! differentiable candle primitives (candle-nn's fused softmax-last-dim, layer-norm and RMS-norm kernels have no
+//! backward pass).
 
 use std::collections::HashMap;
 use std::path::Path;
