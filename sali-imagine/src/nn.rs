@@ -195,9 +195,11 @@ impl Conv {
     }
 }
 
-/// Unpadded convolution as im2col (one gather of every kernel tap) and one matrix product. candle 0.11's CPU
-/// conv2d is a direct loop (about 2 GMAC/s here, and its backward is slower still); the gather's backward is a
-/// single scatter-add, and gemm is an order of magnitude faster.
+/// Unpadded convolution as im2col and one matrix product, channels-last: the input is transposed to
+/// [B, H·W, C], one gather builds the patch matrix [B, H_o·W_o, k·k·C], and it multiplies the (permuted)
+/// weight, so gemm sees a long M and a short N (2–4× faster forward here than the channels-first product).
+/// candle 0.11's CPU conv2d is a direct loop (about 2 GMAC/s here) and its backward slower still; the gather's
+/// backward is one scatter-add.
 pub fn conv_im2col(x: &Tensor, weight: &Tensor, stride: usize) -> Result<Tensor> {
     let (b, c, hp, wp) = x.dims4()?;
     let (o, ci, k, _) = weight.dims4()?;
@@ -211,24 +213,25 @@ pub fn conv_im2col(x: &Tensor, weight: &Tensor, stride: usize) -> Result<Tensor>
     }
     let (ho, wo) = ((hp - k) / stride + 1, (wp - k) / stride + 1);
     let n = ho * wo;
-    let flat = x.reshape((b, c, hp * wp))?;
+    let pixels = x.permute((0, 2, 3, 1))?.reshape((b, hp * wp, c))?;
     let cols = if k == 1 && stride == 1 {
-        flat
+        pixels
     } else {
-        // Tap (dy, dx) of output pixel (oy, ox) reads input (oy·stride + dy, ox·stride + dx); taps major.
+        // Output pixel (oy, ox), tap (dy, dx) reads input (oy·stride + dy, ox·stride + dx); pixels major.
         let mut idx = Vec::with_capacity(k * k * n);
-        for dy in 0..k {
-            for dx in 0..k {
-                for oy in 0..ho {
-                    let row = (oy * stride + dy) * wp + dx;
-                    idx.extend((0..wo).map(|ox| (row + ox * stride) as u32));
+        for oy in 0..ho {
+            for ox in 0..wo {
+                for dy in 0..k {
+                    let row = (oy * stride + dy) * wp + ox * stride;
+                    idx.extend((0..k).map(|dx| (row + dx) as u32));
                 }
             }
         }
         let idx = Tensor::from_vec(idx, k * k * n, x.device())?;
-        flat.index_select(&idx, 2)?.reshape((b, c * k * k, n))?
+        pixels.index_select(&idx, 1)?.reshape((b, n, k * k * c))?
     };
-    Ok(weight.reshape((o, c * k * k))?.broadcast_matmul(&cols)?.reshape((b, o, ho, wo))?)
+    let w = weight.permute((0, 2, 3, 1))?.reshape((o, k * k * c))?.t()?;
+    Ok(cols.broadcast_matmul(&w)?.transpose(1, 2)?.reshape((b, o, ho, wo))?)
 }
 
 /// Group normalisation with affine `weight`/`bias`, in plain ops. Used instead of Pathdreamer's BatchNorm:
