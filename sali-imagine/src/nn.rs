@@ -230,8 +230,10 @@ pub fn conv_im2col(x: &Tensor, weight: &Tensor, stride: usize) -> Result<Tensor>
         let idx = Tensor::from_vec(idx, k * k * n, x.device())?;
         pixels.index_select(&idx, 1)?.reshape((b, n, k * k * c))?
     };
+    // One 2-D product over the whole batch: candle's broadcast_matmul backward was 2× slower here.
     let w = weight.permute((0, 2, 3, 1))?.reshape((o, k * k * c))?.t()?;
-    Ok(cols.broadcast_matmul(&w)?.transpose(1, 2)?.reshape((b, o, ho, wo))?)
+    let y = cols.reshape((b * n, k * k * c))?.matmul(&w)?.reshape((b, n, o))?;
+    Ok(y.transpose(1, 2)?.reshape((b, o, ho, wo))?)
 }
 
 /// Group normalisation with affine `weight`/`bias`, in plain ops. Used instead of Pathdreamer's BatchNorm:
@@ -267,12 +269,69 @@ impl GroupNorm {
     }
 }
 
-/// (x − mean) / sqrt(var + eps) over the last dimension.
+/// (x − mean) / sqrt(var + eps) over the last dimension (f32), as one op with an analytic backward
+/// `dx = (g − mean(g) − y·mean(g·y)) / σ`. Composed of plain candle ops its backward cost 6× its forward.
 pub fn normalise_last(x: &Tensor, eps: f64) -> Result<Tensor> {
-    let mean = x.mean_keepdim(candle_core::D::Minus1)?;
-    let centred = x.broadcast_sub(&mean)?;
-    let var = centred.sqr()?.mean_keepdim(candle_core::D::Minus1)?;
-    Ok(centred.broadcast_div(&(var + eps)?.sqrt()?)?)
+    Ok(x.contiguous()?.apply_op1(NormaliseLast { eps })?)
+}
+
+struct NormaliseLast {
+    eps: f64,
+}
+
+/// Per-row mean and σ = sqrt(var + eps), accumulated in f64.
+fn row_stats(row: &[f32], eps: f64) -> (f64, f64) {
+    let n = row.len() as f64;
+    let mean = row.iter().map(|&v| v as f64).sum::<f64>() / n;
+    let var = row.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / n;
+    (mean, (var + eps).sqrt())
+}
+
+impl candle_core::CustomOp1 for NormaliseLast {
+    fn name(&self) -> &'static str {
+        "normalise-last"
+    }
+
+    fn cpu_fwd(
+        &self,
+        storage: &candle_core::CpuStorage,
+        layout: &candle_core::Layout,
+    ) -> candle_core::Result<(candle_core::CpuStorage, Shape)> {
+        let candle_core::CpuStorage::F32(data) = storage else {
+            candle_core::bail!("normalise-last: f32 only");
+        };
+        let Some((start, end)) = layout.contiguous_offsets() else {
+            candle_core::bail!("normalise-last: contiguous input only");
+        };
+        let len = layout.dims().last().copied().unwrap_or(1).max(1);
+        let x = &data[start..end];
+        let mut out = vec![0f32; x.len()];
+        for (row, o) in x.chunks(len).zip(out.chunks_mut(len)) {
+            let (mean, sigma) = row_stats(row, self.eps);
+            for (v, y) in row.iter().zip(o) {
+                *y = ((*v as f64 - mean) / sigma) as f32;
+            }
+        }
+        Ok((candle_core::CpuStorage::F32(out), layout.shape().clone()))
+    }
+
+    fn bwd(&self, arg: &Tensor, res: &Tensor, grad_res: &Tensor) -> candle_core::Result<Option<Tensor>> {
+        let len = arg.dims().last().copied().unwrap_or(1).max(1);
+        let x = arg.flatten_all()?.to_vec1::<f32>()?;
+        let y = res.flatten_all()?.to_vec1::<f32>()?;
+        let g = grad_res.flatten_all()?.to_vec1::<f32>()?;
+        let mut dx = vec![0f32; x.len()];
+        for (((xr, yr), gr), dr) in x.chunks(len).zip(y.chunks(len)).zip(g.chunks(len)).zip(dx.chunks_mut(len)) {
+            let (_, sigma) = row_stats(xr, self.eps);
+            let n = len as f64;
+            let mg = gr.iter().map(|&v| v as f64).sum::<f64>() / n;
+            let mgy = gr.iter().zip(yr).map(|(&a, &b)| a as f64 * b as f64).sum::<f64>() / n;
+            for ((d, &gv), &yv) in dr.iter_mut().zip(gr).zip(yr) {
+                *d = ((gv as f64 - mg - yv as f64 * mgy) / sigma) as f32;
+            }
+        }
+        Ok(Some(Tensor::from_vec(dx, arg.shape(), arg.device())?))
+    }
 }
 
 /// Instance normalisation without affine parameters ([B, C, H, W], per sample and channel).
@@ -407,6 +466,30 @@ pub(crate) fn weights(model: &'static str) -> impl Fn(candle_core::Error) -> Ima
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn normalise_last_matches_plain_ops_forward_and_backward() {
+        let dev = Device::Cpu;
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let mut rand = |n: usize| -> Vec<f32> { (0..n).map(|_| 3.0 * rng.random::<f32>() - 1.0).collect() };
+        let x = Var::from_tensor(&Tensor::from_vec(rand(3 * 17), (3, 17), &dev).unwrap()).unwrap();
+        let r = Tensor::from_vec(rand(3 * 17), (3, 17), &dev).unwrap();
+        let plain = |x: &Tensor| -> Tensor {
+            let mean = x.mean_keepdim(1).unwrap();
+            let c = x.broadcast_sub(&mean).unwrap();
+            let var = c.sqr().unwrap().mean_keepdim(1).unwrap();
+            c.broadcast_div(&(var + 1e-5).unwrap().sqrt().unwrap()).unwrap()
+        };
+        let (ours, theirs) = (normalise_last(&x, 1e-5).unwrap(), plain(&x));
+        let d = (&ours - &theirs).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+        assert!(d < 1e-5, "forward {d}");
+        let g1 = (ours * &r).unwrap().sum_all().unwrap().backward().unwrap();
+        let g2 = (theirs * &r).unwrap().sum_all().unwrap().backward().unwrap();
+        let (g1, g2) = (g1.get(&x).unwrap(), g2.get(&x).unwrap());
+        let d = (g1 - g2).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+        assert!(d < 1e-4, "backward {d}");
+        assert!(g1.abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap() > 0.01);
+    }
 
     #[test]
     fn im2col_equals_candle_conv2d() {
