@@ -1,7 +1,7 @@
 //! Building blocks shared by the four models: seeded trainable weights, panorama convolutions (circular along
-//! the width, zeros along the height, as Pathdreamer's `PadLayer`), normalisations and activations built from
-//! differentiable candle primitives (candle-nn's fused softmax-last-dim, layer-norm and RMS-norm kernels have no
-//! backward pass).
+//! the width, zeros along the height, as Pathdreamer's `PadLayer`), normalisations (one custom op with an
+//! analytic backward; candle-nn's fused softmax-last-dim, layer-norm and RMS-norm kernels have no backward pass)
+//! and activations.
 
 use std::collections::HashMap;
 use std::path::Path;
