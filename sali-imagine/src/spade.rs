@@ -4,7 +4,7 @@
 
 use std::sync::Mutex;
 
-use candle_core::{Device, Tensor};
+use candle_core::Tensor;
 use candle_nn::{Init, VarBuilder};
 use serde::{Deserialize, Serialize};
 
@@ -410,13 +410,15 @@ impl Discriminator {
 /// (SPADE's code; the paper's `min(0, −1 + D(r̂))` fake term is a slip, TRAINING_SPEC §3.3). Pass fake features
 /// computed from a detached generator output.
 pub fn discriminator_loss(real: &[Vec<Tensor>], fake: &[Vec<Tensor>]) -> Result<Tensor> {
-    let mut total = Tensor::new(0f32, &Device::Cpu)?;
+    if real.len() != fake.len() || real.is_empty() {
+        return Err(ImagineError::LengthMismatch { what: "discriminator scales", left: real.len(), right: fake.len() });
+    }
+    let mut terms = Vec::with_capacity(real.len());
     for (r, f) in real.iter().zip(fake) {
         let (r, f) = (last(r)?, last(f)?);
-        let term = ((1.0 - r)?.relu()?.mean_all()? + (f + 1.0)?.relu()?.mean_all()?)?;
-        total = (total.to_device(term.device())? + term)?;
+        terms.push(((1.0 - r)?.relu()?.mean_all()? + (f + 1.0)?.relu()?.mean_all()?)?);
     }
-    Ok((total / real.len().max(1) as f64)?)
+    Ok((Tensor::stack(&terms, 0)?.sum_all()? / real.len() as f64)?)
 }
 
 fn last(v: &[Tensor]) -> Result<&Tensor> {
@@ -475,6 +477,13 @@ pub fn generator_loss(
             got: real_rgb.dims().to_vec(),
         });
     }
+    if d_real.len() != d_fake.len() {
+        return Err(ImagineError::LengthMismatch {
+            what: "discriminator scales",
+            left: d_real.len(),
+            right: d_fake.len(),
+        });
+    }
     let dev = fake_rgb.device();
     let n = d_fake.len().max(1) as f64;
     let mut gan = Tensor::new(0f32, dev)?;
@@ -515,7 +524,7 @@ mod tests {
     fn spectral_norm_power_iteration_by_hand() {
         // W = diag(3, 1) as a 1×1 conv; σ_max = 3. From u = (1, 1): v ∝ (3, 1), Wv ∝ (9, 1),
         // σ₁ = √82/√10 ≈ 2.8636; the iteration then converges to 3 (error ∝ (1/3)^2k).
-        let dev = Device::Cpu;
+        let dev = candle_core::Device::Cpu;
         let mut t = std::collections::HashMap::new();
         t.insert("weight".to_string(), Tensor::from_vec(vec![3f32, 0., 0., 1.], (2, 2, 1, 1), &dev).unwrap());
         t.insert("bias".to_string(), Tensor::zeros(2, candle_core::DType::F32, &dev).unwrap());
