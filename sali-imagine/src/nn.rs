@@ -197,9 +197,8 @@ impl Conv {
 
 /// Unpadded convolution as im2col and one matrix product, channels-last: the input is transposed to
 /// [B, H·W, C], one gather builds the patch matrix [B, H_o·W_o, k·k·C], and it multiplies the (permuted)
-/// weight, so gemm sees a long M and a short N (2–4× faster forward here than the channels-first product).
-/// candle 0.11's CPU conv2d is a direct loop (about 2 GMAC/s here) and its backward slower still; the gather's
-/// backward is one scatter-add.
+/// weight, so gemm sees a long M and a short N (faster than the channels-first product). candle 0.11's CPU
+/// conv2d is a direct loop, and its backward slower still; the gather's backward is one scatter-add.
 pub fn conv_im2col(x: &Tensor, weight: &Tensor, stride: usize) -> Result<Tensor> {
     let (b, c, hp, wp) = x.dims4()?;
     let (o, ci, k, _) = weight.dims4()?;
@@ -230,7 +229,8 @@ pub fn conv_im2col(x: &Tensor, weight: &Tensor, stride: usize) -> Result<Tensor>
         let idx = Tensor::from_vec(idx, k * k * n, x.device())?;
         pixels.index_select(&idx, 1)?.reshape((b, n, k * k * c))?
     };
-    // One 2-D product over the whole batch: candle's broadcast_matmul backward was 2× slower here.
+    // One 2-D product over the whole batch: candle's broadcast_matmul backward is slower
+    // (docs/benchmarks.md#convolution-and-normalisation).
     let w = weight.permute((0, 2, 3, 1))?.reshape((o, k * k * c))?.t()?;
     let y = cols.reshape((b * n, k * k * c))?.matmul(&w)?.reshape((b, n, o))?;
     Ok(y.transpose(1, 2)?.reshape((b, o, ho, wo))?)
@@ -270,7 +270,7 @@ impl GroupNorm {
 }
 
 /// (x − mean) / sqrt(var + eps) over the last dimension (f32), as one op with an analytic backward
-/// `dx = (g − mean(g) − y·mean(g·y)) / σ`. Composed of plain candle ops its backward cost 6× its forward.
+/// `dx = (g − mean(g) − y·mean(g·y)) / σ`, much cheaper than the backward of the same math in plain candle ops.
 pub fn normalise_last(x: &Tensor, eps: f64) -> Result<Tensor> {
     Ok(x.contiguous()?.apply_op1(NormaliseLast { eps })?)
 }
