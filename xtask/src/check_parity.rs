@@ -2,8 +2,9 @@
 //! the max abs difference per tensor; exits non-zero above tolerance.
 //!
 //! Two checks, one table: `sali_policy::parity` runs the model on the recorded inputs of every call, and
-//! [`crate::closed_loop`] replays the folder's `scene.json` with sali-graph building the navigation
-//! inputs from candle's own panorama embeddings (rows `closed-loop episode` / `closed-loop batch`).
+//! `sali_agent::replay` replays the folder's `scene.json` through the agent's own driver, with sali-graph
+//! building the navigation inputs from candle's panorama embeddings (rows `closed-loop episode` / `closed-loop
+//! batch`).
 
 use std::path::PathBuf;
 
@@ -41,13 +42,18 @@ pub fn run(args: CheckParityArgs) -> anyhow::Result<()> {
     let tol = Tolerances { embeds: args.embeds_tol, logits: args.logits_tol };
     let mut report = check_dir_with(&model, &args.reference, tol)
         .with_context(|| format!("checking {}", args.reference.display()))?;
-    match crate::closed_loop::check(&model, &args.reference, tol) {
-        Ok(Some(rows)) => report.comparisons.extend(rows),
+    match sali_agent::replay::check(&model, &args.reference, tol) {
+        Ok(Some(replay)) => {
+            for note in &replay.notes {
+                eprintln!("{note}");
+            }
+            report.comparisons.extend(replay.rows);
+        }
         Ok(None) => eprintln!("no scene.json in {}: closed loop skipped", args.reference.display()),
         Err(e) => {
             // The recorded-input rows still help; the rollout error names the offending scene item.
             println!("{report}");
-            return Err(e.context(format!("closed loop of {}", args.reference.display())));
+            return Err(anyhow::Error::new(e).context(format!("closed loop of {}", args.reference.display())));
         }
     }
     println!("{report}");

@@ -1,8 +1,9 @@
 //! `cargo xtask eval`: the project's main job.
 //!
-//! Until the SALI agent lands, the main job scores the committed tiny example (`fixtures/tiny`: a hand-made graph,
-//! R2R and REVERIE annotations and submissions) under both protocols, prints the results tables and writes
-//! `metrics_<task>_<protocol>.json` and per-item scores to the output folder.
+//! With `--world DIR`, the agent runs a split of that world (`crate::eval_agent`) and its submission is scored.
+//! Without it (until trained weights are committed), the main job scores the committed tiny example
+//! (`fixtures/tiny`: a hand-made graph, R2R and REVERIE annotations and submissions) under both protocols, prints the
+//! results tables and writes `metrics_<task>_<protocol>.json` and per-item scores to the output folder.
 
 use std::path::{Path, PathBuf};
 
@@ -21,10 +22,57 @@ pub struct EvalArgs {
     /// Output folder for metrics and per-item scores.
     #[arg(long, default_value = "runs/eval")]
     pub out: PathBuf,
+    /// Run the agent on this world folder (written by `gen-world`) instead of scoring the tiny example.
+    #[arg(long)]
+    pub world: Option<PathBuf>,
+    /// Split of the world to run (with --world).
+    #[arg(long, default_value = "val_unseen", requires = "world")]
+    pub split: String,
+    /// Task (with --world).
+    #[arg(long, value_enum, default_value_t = Task::R2r, requires = "world")]
+    pub task: Task,
+    /// Memory of the agent (with --world).
+    #[arg(long, value_enum, default_value_t = crate::eval_agent::Memory::Reality, requires = "world")]
+    pub memory: crate::eval_agent::Memory,
+    /// Policy folder with config.json, weights.safetensors and optionally vocab.txt (with --world; default
+    /// fixtures/weights/policy-<task>).
+    #[arg(long, requires = "world")]
+    pub weights: Option<PathBuf>,
+    /// Print sali-eval's JSON object instead of the tables (with --world).
+    #[arg(long, requires = "world")]
+    pub json: bool,
+}
+
+/// `--task`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Task {
+    /// Room-to-Room.
+    R2r,
+    /// REVERIE (writes predObjId).
+    Reverie,
 }
 
 pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     let root = crate::project_root();
+    if let Some(world) = &args.world {
+        let task = match args.task {
+            Task::R2r => sali_agent::TaskKind::R2r,
+            Task::Reverie => sali_agent::TaskKind::Reverie,
+        };
+        let weights = match &args.weights {
+            Some(w) => root.join(w),
+            None => root.join("fixtures/weights").join(format!("policy-{}", task.name())),
+        };
+        return crate::eval_agent::run(&crate::eval_agent::AgentRun {
+            world: &root.join(world),
+            split: &args.split,
+            task,
+            memory: args.memory,
+            weights: &weights,
+            out: &root.join(&args.out),
+            json: args.json,
+        });
+    }
     let data = root.join(&args.data);
     let out = root.join(&args.out);
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;

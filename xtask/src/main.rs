@@ -4,9 +4,9 @@
 
 mod bench_eval;
 mod check_parity;
-mod closed_loop;
 mod convert_duet;
 mod eval;
+mod eval_agent;
 mod fuzz;
 mod gen_vocab;
 mod gen_world;

@@ -1,0 +1,218 @@
+//! The real loop end to end: episodes in batches over the simulator, the memory and the policy; results as
+//! sali-eval submissions.
+
+use std::sync::Arc;
+
+use sali_env::episodes::heading_between;
+use sali_env::observe::ObservationSource;
+use sali_eval::{Connectivity, SubmissionItem};
+use sali_graph::MemoryConfig;
+use sali_policy::GlocalTextPathNavCMT;
+use sali_policy::tokenizer::BertTokenizer;
+use serde::{Deserialize, Serialize};
+
+use crate::episodes::Episode;
+use crate::error::{AgentError, Result};
+use crate::features::FeatureSource;
+use crate::navigator::ModelNavigator;
+use crate::rollout::{EndRule, EpisodeRecord, RealityOnly, RolloutConfig, run_rollout};
+use crate::rules::{Feedback, FeedbackRule, Goal};
+use crate::world::SimWorld;
+
+/// Imagination settings of a run (paper: M, N̄, K). Only `depth = 0` (reality only) runs until `sali-imagine`
+/// plugs its tree into the [`crate::Imagination`] seam.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub struct ImaginationConfig {
+    /// M: imagination steps per agent step; 0 = reality only.
+    pub depth: usize,
+    /// N̄: at most this many imagination nodes in the memory.
+    pub max_nodes: usize,
+    /// K: real history frames the imagination reads.
+    pub history: usize,
+}
+
+/// Settings of an [`Agent`] run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AgentConfig {
+    /// Episodes stepped together.
+    pub batch_size: usize,
+    /// DUET's `max_action_len`.
+    pub max_action_len: usize,
+    /// How actions are chosen.
+    pub feedback: Feedback,
+    /// Where a stopped episode ends up.
+    pub end: EndRule,
+    /// The memory's settings.
+    pub memory: MemoryConfig,
+    /// Imagination (reality only for now).
+    pub imagination: ImaginationConfig,
+}
+
+impl Default for AgentConfig {
+    /// DUET's evaluation: batch 8, 15 actions, argmax, stop at the best stop probability, reality only.
+    fn default() -> Self {
+        Self {
+            batch_size: 8,
+            max_action_len: 15,
+            feedback: Feedback::Argmax,
+            end: EndRule::BestStopProbability,
+            memory: MemoryConfig::default(),
+            imagination: ImaginationConfig::default(),
+        }
+    }
+}
+
+/// One finished episode.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeResult {
+    /// The evaluators' instruction id.
+    pub instr_id: String,
+    /// Scan id.
+    pub scan: String,
+    /// Start heading (the first trajectory entry's).
+    pub heading: f64,
+    /// What the driver recorded.
+    pub record: EpisodeRecord,
+}
+
+/// The navigation agent: a policy, its tokenizer, view features, and the world's graphs and observations.
+pub struct Agent<'a> {
+    /// The policy.
+    pub model: &'a GlocalTextPathNavCMT,
+    /// The instruction tokenizer.
+    pub tokenizer: &'a BertTokenizer,
+    /// View (and object) features.
+    pub features: &'a dyn FeatureSource,
+    /// The scans' navigation graphs.
+    pub connectivity: &'a Connectivity,
+    /// The simulators' panoramas (read by imagination).
+    pub source: Arc<dyn ObservationSource>,
+    /// Settings.
+    pub config: AgentConfig,
+}
+
+impl std::fmt::Debug for Agent<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Agent").field("config", &self.config).finish_non_exhaustive()
+    }
+}
+
+impl Agent<'_> {
+    /// Runs `episodes` in batches of `config.batch_size`, in order; `on_batch(done)` after each batch.
+    ///
+    /// Sample feedback draws batch `k` from the stream seeded by `seed + k`, so a run is reproducible.
+    pub fn run(&self, episodes: &[Episode], on_batch: &mut dyn FnMut(usize)) -> Result<Vec<EpisodeResult>> {
+        let c = &self.config;
+        if c.batch_size == 0 {
+            return Err(AgentError::Config("batch_size must be at least 1".into()));
+        }
+        if c.imagination.depth > 0 {
+            return Err(AgentError::Config(format!(
+                "imagination depth M = {}: no imagination model is plugged in (only M = 0, reality only, runs)",
+                c.imagination.depth
+            )));
+        }
+        let rollout = RolloutConfig { max_action_len: c.max_action_len, end: c.end, memory: c.memory };
+        let mut out = Vec::with_capacity(episodes.len());
+        for (k, chunk) in episodes.chunks(c.batch_size).enumerate() {
+            let mut world = SimWorld::new(self.connectivity, &self.source, chunk)?;
+            let mut goals = Vec::with_capacity(chunk.len());
+            for (i, ep) in chunk.iter().enumerate() {
+                let goal = match ep.goal() {
+                    Some(vp) => {
+                        let graph = world.graph(i).ok_or_else(|| AgentError::Config("batch slot".into()))?;
+                        Some(Goal::new(graph, vp).map_err(|e| with_instr(e, &ep.instr_id))?)
+                    }
+                    None if c.feedback.needs_goal() => {
+                        return Err(AgentError::MissingGoal {
+                            instr_id: ep.instr_id.clone(),
+                            feedback: c.feedback.name(),
+                        });
+                    }
+                    None => None,
+                };
+                goals.push(goal);
+            }
+            let feedback = match c.feedback {
+                Feedback::Sample { seed } => Feedback::Sample { seed: seed.wrapping_add(k as u64) },
+                f => f,
+            };
+            let mut rule = FeedbackRule::new(feedback, goals);
+            let texts: Vec<&str> = chunk.iter().map(|e| e.instruction.as_str()).collect();
+            let mut net = ModelNavigator::new(self.model, self.tokenizer, self.features, &texts)?;
+            let records = run_rollout(&mut world, &mut net, &mut rule, &mut RealityOnly, &rollout)?;
+            for (ep, record) in chunk.iter().zip(records) {
+                out.push(EpisodeResult {
+                    instr_id: ep.instr_id.clone(),
+                    scan: ep.scan.clone(),
+                    heading: ep.heading,
+                    record,
+                });
+            }
+            on_batch(out.len());
+        }
+        Ok(out)
+    }
+}
+
+fn with_instr(e: AgentError, instr_id: &str) -> AgentError {
+    match e {
+        AgentError::UnknownViewpoint { scan, viewpoint, .. } => {
+            AgentError::UnknownViewpoint { instr_id: instr_id.into(), scan, viewpoint }
+        }
+        other => other,
+    }
+}
+
+/// The results as a standard submission (`[viewpoint, heading, elevation]` per visited node, `predObjId` for
+/// REVERIE): the first entry has the start heading, each later one the heading of the hop that reached it.
+pub fn submission(results: &[EpisodeResult], connectivity: &Connectivity) -> Result<Vec<SubmissionItem>> {
+    results
+        .iter()
+        .map(|r| {
+            let graph = connectivity
+                .graph(&r.scan)
+                .map_err(|_| AgentError::UnknownScan { instr_id: r.instr_id.clone(), scan: r.scan.clone() })?;
+            let pos = |vp: &str| {
+                graph.index_of(vp).map(|n| graph.position(n)).ok_or_else(|| AgentError::UnknownViewpoint {
+                    instr_id: r.instr_id.clone(),
+                    scan: r.scan.clone(),
+                    viewpoint: vp.into(),
+                })
+            };
+            let path = r.record.path();
+            let mut trajectory = Vec::with_capacity(path.len());
+            for (k, vp) in path.iter().enumerate() {
+                let heading = if k == 0 { r.heading } else { heading_between(pos(&path[k - 1])?, pos(vp)?) };
+                trajectory.push((vp.clone(), heading, 0.0));
+            }
+            let pred_obj_id = match &r.record.pred_obj_id {
+                Some(id) => Some(id.parse::<i64>().map_err(|_| AgentError::ModelOutput {
+                    what: "predObjId",
+                    reason: format!("{}: object id `{id}` is not an integer", r.instr_id),
+                })?),
+                None => None,
+            };
+            Ok(SubmissionItem { instr_id: r.instr_id.clone(), trajectory, pred_obj_id })
+        })
+        .collect()
+}
+
+/// The submission as JSON, ready to write: [`submission`]'s items, and for REVERIE `"predObjId": null` where no
+/// object was in view at the final node (DUET writes Python's `None` there; the evaluators need the key).
+pub fn submission_json(
+    results: &[EpisodeResult],
+    connectivity: &Connectivity,
+    task: crate::episodes::TaskKind,
+) -> Result<serde_json::Value> {
+    let items = submission(results, connectivity)?;
+    let mut json = serde_json::to_value(&items).map_err(|e| AgentError::Config(format!("submission JSON: {e}")))?;
+    if task == crate::episodes::TaskKind::Reverie
+        && let Some(list) = json.as_array_mut()
+    {
+        for item in list.iter_mut().filter_map(serde_json::Value::as_object_mut) {
+            item.entry("predObjId").or_insert(serde_json::Value::Null);
+        }
+    }
+    Ok(json)
+}

@@ -1,0 +1,218 @@
+//! The policy as the loop's network: DUET's panorama inputs from a [`FeatureSource`] (DUET_SPEC §5), the memory's
+//! inputs as candle tensors, and the three modes of `sali-policy`'s `GlocalTextPathNavCMT`.
+
+use std::collections::BTreeSet;
+
+use candle_core::{DType, Device, Tensor, WithDType};
+use sali_env::render::{NUM_VIEWS, view_angles};
+use sali_graph::{HostTensor, PolicyInputs, StepPanorama};
+use sali_policy::tokenizer::BertTokenizer;
+use sali_policy::{GlocalTextPathNavCMT, NavigationInputs, PanoramaInputs, TextContext};
+
+use crate::error::{AgentError, Result};
+use crate::features::{FeatureSource, ViewpointFeatures};
+use crate::rollout::{NavigationStep, Navigator, PanoramaStep, StepObservation};
+
+/// DUET's `loc_fts` row: `[sin h, cos h, sin e, cos e]` then the three box features.
+fn loc_row(heading: f64, elevation: f64, boxes: [f32; 3]) -> [f32; 7] {
+    // DUET computes the angles in f64 and casts before sin/cos (DUET_SPEC §6.1's note applies to §5 too).
+    let (h, e) = (heading as f32, elevation as f32);
+    [h.sin(), h.cos(), e.sin(), e.cos(), boxes[0], boxes[1], boxes[2]]
+}
+
+/// One sample's panorama tokens before padding.
+struct SamplePano {
+    views: Vec<f32>,
+    objects: Vec<f32>,
+    loc: Vec<[f32; 7]>,
+    nav_types: Vec<i64>,
+    view_lens: usize,
+    obj_ids: Vec<String>,
+}
+
+/// DUET's `_panorama_feature_variable(_object)` for one sample: candidates first (the feature of the view each is
+/// seen in, the angle of the candidate itself), then the views no candidate is seen in, in index order, then the
+/// objects; angles relative to the agent's discrete view.
+fn sample_pano(obs: &StepObservation, feats: &ViewpointFeatures, with_objects: bool) -> Result<SamplePano> {
+    let dim = feats.dim;
+    let n_cand = obs.observation.candidates.len();
+    if obs.candidate_views.len() != n_cand {
+        return Err(AgentError::Config(format!(
+            "{}/{}: {} candidates but {} candidate views",
+            obs.scan,
+            obs.observation.viewpoint,
+            n_cand,
+            obs.candidate_views.len()
+        )));
+    }
+    let (base_h, base_e) = view_angles(obs.view_index);
+    let mut p = SamplePano {
+        views: Vec::with_capacity((n_cand + NUM_VIEWS) * dim),
+        objects: Vec::new(),
+        loc: Vec::new(),
+        nav_types: Vec::new(),
+        view_lens: 0,
+        obj_ids: Vec::new(),
+    };
+    let mut used = BTreeSet::new();
+    for c in &obs.candidate_views {
+        if c.view_index >= NUM_VIEWS {
+            return Err(AgentError::Config(format!("candidate view index {} is not < 36", c.view_index)));
+        }
+        used.insert(c.view_index);
+        p.views.extend_from_slice(feats.view(c.view_index));
+        p.loc.push(loc_row(c.heading - base_h, c.elevation - base_e, [1.0; 3]));
+        p.nav_types.push(1);
+    }
+    for ix in (0..NUM_VIEWS).filter(|ix| !used.contains(ix)) {
+        let (h, e) = view_angles(ix);
+        p.views.extend_from_slice(feats.view(ix));
+        p.loc.push(loc_row(h - base_h, e - base_e, [1.0; 3]));
+        p.nav_types.push(0);
+    }
+    p.view_lens = p.nav_types.len();
+    if with_objects {
+        for o in &feats.objects {
+            p.objects.extend_from_slice(&o.feature);
+            p.loc.push(loc_row(o.heading - base_h, o.elevation - base_e, o.box_fts));
+            p.nav_types.push(2);
+            p.obj_ids.push(o.obj_id.clone());
+        }
+    }
+    Ok(p)
+}
+
+/// The panorama inputs of a batch, padded as DUET pads them; also the object ids per sample.
+pub fn panorama_inputs(
+    features: &dyn FeatureSource,
+    observations: &[StepObservation],
+    with_objects: bool,
+) -> Result<(PanoramaInputs, Vec<Vec<String>>)> {
+    let dim = features.dim();
+    let mut samples = Vec::with_capacity(observations.len());
+    for o in observations {
+        let f = features.features(&o.scan, &o.observation.viewpoint)?;
+        f.validate(&o.scan, &o.observation.viewpoint, dim)?;
+        samples.push(sample_pano(o, &f, with_objects)?);
+    }
+    let b = samples.len();
+    let lview = samples.iter().map(|s| s.view_lens).max().unwrap_or(0);
+    let lobj = samples.iter().map(|s| s.obj_ids.len()).max().unwrap_or(0);
+    let lp = samples.iter().map(|s| s.nav_types.len()).max().unwrap_or(0);
+    let mut view_fts = vec![0f32; b * lview * dim];
+    let mut obj_fts = vec![0f32; b * lobj * dim];
+    let mut loc = vec![0f32; b * lp * 7];
+    let mut nav = vec![0i64; b * lp];
+    for (i, s) in samples.iter().enumerate() {
+        view_fts[i * lview * dim..][..s.views.len()].copy_from_slice(&s.views);
+        obj_fts[i * lobj * dim..][..s.objects.len()].copy_from_slice(&s.objects);
+        for (r, row) in s.loc.iter().enumerate() {
+            loc[(i * lp + r) * 7..][..7].copy_from_slice(row);
+        }
+        nav[i * lp..][..s.nav_types.len()].copy_from_slice(&s.nav_types);
+    }
+    let dev = Device::Cpu;
+    let view_lens: Vec<i64> = samples.iter().map(|s| s.view_lens as i64).collect();
+    let obj_lens: Vec<i64> = samples.iter().map(|s| s.obj_ids.len() as i64).collect();
+    let inputs = PanoramaInputs {
+        view_img_fts: Tensor::from_vec(view_fts, (b, lview, dim), &dev)?,
+        obj_img_fts: if with_objects { Some(Tensor::from_vec(obj_fts, (b, lobj, dim), &dev)?) } else { None },
+        loc_fts: Tensor::from_vec(loc, (b, lp, 7), &dev)?,
+        nav_types: Tensor::from_vec(nav, (b, lp), &dev)?,
+        view_lens: Tensor::from_vec(view_lens, b, &dev)?,
+        obj_lens: if with_objects { Some(Tensor::from_vec(obj_lens, b, &dev)?) } else { None },
+    };
+    Ok((inputs, samples.into_iter().map(|s| s.obj_ids).collect()))
+}
+
+/// sali-graph's host tensors as the policy's candle tensors (one copy each, CPU); the object mask only for models
+/// with an object head (DUET passes none for R2R).
+pub fn navigation_inputs(p: &PolicyInputs, has_objects: bool) -> Result<NavigationInputs> {
+    Ok(NavigationInputs {
+        gmap_img_embeds: tensor(&p.gmap_img_embeds)?,
+        gmap_step_ids: tensor(&p.gmap_step_ids)?,
+        gmap_pos_fts: tensor(&p.gmap_pos_fts)?,
+        gmap_masks: tensor(&p.gmap_masks)?,
+        gmap_pair_dists: tensor(&p.gmap_pair_dists)?,
+        gmap_visited_masks: tensor(&p.gmap_visited_masks)?,
+        vp_img_embeds: tensor(&p.vp_img_embeds)?,
+        vp_pos_fts: tensor(&p.vp_pos_fts)?,
+        vp_masks: tensor(&p.vp_masks)?,
+        vp_nav_masks: tensor(&p.vp_nav_masks)?,
+        vp_obj_masks: if has_objects { Some(tensor(&p.vp_obj_masks)?) } else { None },
+        vp_cand_gmap_idx: tensor(&p.vp_cand_gmap_idx)?,
+    })
+}
+
+fn tensor<T: WithDType>(h: &HostTensor<T>) -> Result<Tensor> {
+    Ok(Tensor::from_slice(&h.data, h.shape.as_slice(), &Device::Cpu)?)
+}
+
+/// A candle tensor on the host as f32.
+pub fn host_f32(t: &Tensor) -> Result<HostTensor<f32>> {
+    Ok(HostTensor { shape: t.dims().to_vec(), data: t.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()? })
+}
+
+/// `GlocalTextPathNavCMT` with view features from a [`FeatureSource`]: the real loop's network.
+#[derive(Debug)]
+pub struct ModelNavigator<'a> {
+    model: &'a GlocalTextPathNavCMT,
+    features: &'a dyn FeatureSource,
+    text: TextContext,
+    with_objects: bool,
+}
+
+impl std::fmt::Debug for dyn FeatureSource + '_ {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "FeatureSource(dim {})", self.dim())
+    }
+}
+
+impl<'a> ModelNavigator<'a> {
+    /// Encode the batch's instructions (mode `language`, once per episode) and check that the features fit the
+    /// model (`image_feat_size`).
+    pub fn new(
+        model: &'a GlocalTextPathNavCMT,
+        tokenizer: &BertTokenizer,
+        features: &'a dyn FeatureSource,
+        instructions: &[&str],
+    ) -> Result<Self> {
+        let cfg = model.config();
+        if features.dim() != cfg.image_feat_size {
+            return Err(AgentError::Config(format!(
+                "feature source width {} != the model's image_feat_size {}",
+                features.dim(),
+                cfg.image_feat_size
+            )));
+        }
+        let (ids, masks) = tokenizer.encode_batch(instructions)?;
+        let max = cfg.max_position_embeddings;
+        let (ids, masks) =
+            if ids.dim(1)? > max { (ids.narrow(1, 0, max)?, masks.narrow(1, 0, max)?) } else { (ids, masks) };
+        let text = model.forward_language(&ids, &masks)?;
+        Ok(Self { model, features, text, with_objects: cfg.has_objects() })
+    }
+}
+
+impl Navigator for ModelNavigator<'_> {
+    fn panorama(&mut self, _t: usize, observations: &[StepObservation]) -> Result<PanoramaStep> {
+        let (inputs, object_ids) = panorama_inputs(self.features, observations, self.with_objects)?;
+        let out = self.model.forward_panorama(&inputs)?;
+        let view_lens = inputs.view_lens.to_vec1::<i64>()?.into_iter().map(|n| n as usize).collect();
+        let obj_lens = object_ids.iter().map(Vec::len).collect();
+        Ok(PanoramaStep {
+            panorama: StepPanorama { embeds: host_f32(&out.pano_embeds)?, view_lens, obj_lens },
+            object_ids,
+        })
+    }
+
+    fn navigation(&mut self, _t: usize, inputs: &PolicyInputs) -> Result<NavigationStep> {
+        let nav = self.model.forward_navigation(&self.text, &navigation_inputs(inputs, self.with_objects)?)?;
+        let probs = candle_nn::ops::softmax_last_dim(&nav.fused_logits)?;
+        Ok(NavigationStep {
+            fused_logits: host_f32(&nav.fused_logits)?,
+            fused_probs: host_f32(&probs)?,
+            obj_logits: nav.obj_logits.as_ref().map(host_f32).transpose()?,
+        })
+    }
+}

@@ -1,0 +1,249 @@
+//! The loop end to end on the committed fixture world with a small seeded random policy.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use candle_core::Device;
+use sali_agent::{
+    Agent, AgentConfig, AgentError, EndRule, Episode, EpisodeResult, FeatureSource, Feedback, HistogramConfig,
+    SemanticHistogramFeatures, TaskKind, ViewpointFeatures, load_episodes, submission_json,
+};
+use sali_env::observe::{ObservationSource, RenderSource};
+use sali_env::render::{PanoramaConfig, ViewConfig};
+use sali_env::stream::WorldData;
+use sali_eval::{
+    Annotations, BBoxesFile, Connectivity, EvalConfig, Evaluator, ObjectVisibility, Protocol, Submission,
+    SubmissionFormat,
+};
+use sali_policy::tokenizer::BertTokenizer;
+use sali_policy::{Config, GlocalTextPathNavCMT, Weights};
+
+const DIM: usize = 64;
+
+fn world_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/world")
+}
+
+struct Fixture {
+    model: GlocalTextPathNavCMT,
+    tokenizer: BertTokenizer,
+    features: SemanticHistogramFeatures,
+    connectivity: Connectivity,
+    source: Arc<dyn ObservationSource>,
+}
+
+fn fixture(task: TaskKind) -> Fixture {
+    let dir = world_dir();
+    let vocab = Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/vocab.txt");
+    let tokenizer = BertTokenizer::from_vocab_file(&vocab, 200).expect("vocab");
+    let vocab_size = std::fs::read_to_string(&vocab).expect("vocab text").lines().count();
+    let cfg = Config {
+        vocab_size,
+        max_position_embeddings: 256,
+        image_feat_size: DIM,
+        obj_feat_size: if task == TaskKind::Reverie { DIM } else { 0 },
+        ..Config::tiny()
+    };
+    let weights = Weights::random(11, 0.2, &Device::Cpu);
+    let model = GlocalTextPathNavCMT::load(weights.root(), &cfg).expect("model");
+    let data = Arc::new(WorldData::from_dir(&dir).expect("world"));
+    let bboxes: Option<BBoxesFile> = (task == TaskKind::Reverie).then(|| {
+        serde_json::from_slice(&std::fs::read(dir.join("reverie/BBoxes.json")).expect("bboxes")).expect("bboxes json")
+    });
+    let features = SemanticHistogramFeatures::new(
+        data.clone(),
+        bboxes,
+        HistogramConfig { dim: DIM, ..HistogramConfig::default() },
+    )
+    .expect("features");
+    let connectivity = Connectivity::load_all(&dir.join("connectivity")).expect("connectivity");
+    let scans: Vec<String> = data.scans().map(str::to_owned).collect();
+    let source: Arc<dyn ObservationSource> = Arc::new(
+        RenderSource::from_world_dir(&dir, &scans, PanoramaConfig { height: 16 }, ViewConfig::default())
+            .expect("source"),
+    );
+    Fixture { model, tokenizer, features, connectivity, source }
+}
+
+impl Fixture {
+    fn agent(&self, config: AgentConfig) -> Agent<'_> {
+        Agent {
+            model: &self.model,
+            tokenizer: &self.tokenizer,
+            features: &self.features,
+            connectivity: &self.connectivity,
+            source: self.source.clone(),
+            config,
+        }
+    }
+}
+
+fn episodes(task: TaskKind, n: usize) -> Vec<Episode> {
+    let all = load_episodes(&world_dir(), task, "val_unseen").expect("episodes");
+    // Every third instruction: distinct paths, several scans.
+    all.into_iter().step_by(3).take(n).collect()
+}
+
+fn config(feedback: Feedback, end: EndRule) -> AgentConfig {
+    AgentConfig { batch_size: 3, feedback, end, ..AgentConfig::default() }
+}
+
+/// Every trajectory starts at its start, moves only along graph edges, and ends by one of DUET's rules.
+fn check_invariants(f: &Fixture, eps: &[Episode], results: &[EpisodeResult], max_action_len: usize) {
+    assert_eq!(results.len(), eps.len());
+    for (ep, r) in eps.iter().zip(results) {
+        assert_eq!(r.instr_id, ep.instr_id);
+        let path = r.record.path();
+        assert_eq!(path[0], ep.start, "{}", ep.instr_id);
+        let graph = f.connectivity.graph(&ep.scan).expect("graph");
+        for w in path.windows(2) {
+            let (a, b) = (graph.index_of(&w[0]).expect("a"), graph.index_of(&w[1]).expect("b"));
+            assert!(graph.has_edge(a, b), "{}: {} -> {} is not an edge", ep.instr_id, w[0], w[1]);
+        }
+        assert!(!r.record.steps.is_empty() && r.record.steps.len() <= max_action_len, "{}", ep.instr_id);
+        assert!(r.record.end.is_some(), "{}", ep.instr_id);
+        for s in &r.record.steps {
+            assert!((0.0..=1.0).contains(&s.stop_prob), "{}: stop prob {}", ep.instr_id, s.stop_prob);
+            assert!(s.action < s.gmap_vpids.len());
+        }
+    }
+}
+
+fn evaluate(f: &Fixture, task: TaskKind, results: &[EpisodeResult]) -> sali_eval::Report {
+    let items = submission_json(results, &f.connectivity, task).expect("submission");
+    let text = serde_json::to_string(&items).expect("json");
+    let sub = Submission::from_json_str(Path::new("submit.json"), &text, SubmissionFormat::Auto).expect("round trip");
+    assert_eq!(sub.predictions.len(), results.len());
+    for (p, r) in sub.predictions.iter().zip(results) {
+        assert_eq!(p.path, r.record.path());
+    }
+    let file = sali_agent::annotation_path(&world_dir(), task, "val_unseen");
+    let (ann, vis) = match task {
+        TaskKind::R2r => (Annotations::load_r2r(&[&file]).expect("ann"), None),
+        TaskKind::Reverie => (
+            Annotations::load_reverie(&[&file]).expect("ann"),
+            Some(ObjectVisibility::load(&world_dir().join("reverie/BBoxes.json")).expect("vis")),
+        ),
+    };
+    // DUET's protocol scores the instructions submitted (the official one wants the whole split); no jumps allowed.
+    let config = EvalConfig { protocol: Protocol::Duet, allow_jumps: false };
+    Evaluator::new(&f.connectivity, &ann, vis.as_ref()).evaluate(&sub, &config).expect("evaluate")
+}
+
+#[test]
+fn argmax_batch_runs_end_to_end_with_duet_invariants() {
+    let f = fixture(TaskKind::R2r);
+    let eps = episodes(TaskKind::R2r, 5);
+    let cfg = config(Feedback::Argmax, EndRule::BestStopProbability);
+    let mut batches = Vec::new();
+    let results = f.agent(cfg).run(&eps, &mut |done| batches.push(done)).expect("run");
+    assert_eq!(batches, [3, 5]);
+    check_invariants(&f, &eps, &results, cfg.max_action_len);
+    assert!(results.iter().any(|r| r.record.legs.len() > 2), "no episode moved twice: the edge checks saw nothing");
+    // DUET's end rule: the final node is the visited node with the highest recorded stop probability.
+    for r in &results {
+        let best = r.record.stop_probs.iter().max_by(|a, b| a.1.total_cmp(b.1)).map(|(vp, _)| vp.clone());
+        assert_eq!(r.record.path().last().cloned(), best, "{}", r.instr_id);
+    }
+    let report = evaluate(&f, TaskKind::R2r, &results);
+    assert_eq!(report.items.len(), eps.len());
+}
+
+#[test]
+fn teacher_with_the_expert_reaches_every_goal() {
+    let f = fixture(TaskKind::R2r);
+    let eps = episodes(TaskKind::R2r, 5);
+    let cfg = config(Feedback::Teacher, EndRule::StayAtStop);
+    let results = f.agent(cfg).run(&eps, &mut |_| {}).expect("run");
+    check_invariants(&f, &eps, &results, cfg.max_action_len);
+    for (ep, r) in eps.iter().zip(&results) {
+        assert_eq!(r.record.path().last().map(String::as_str), ep.goal(), "{}", ep.instr_id);
+        assert!(r.record.steps.iter().all(|s| s.expert == Some(s.action)), "{}", ep.instr_id);
+    }
+    let report = evaluate(&f, TaskKind::R2r, &results);
+    assert_eq!(report.summary.sr, 1.0);
+}
+
+#[test]
+fn sampling_is_deterministic_for_a_seed() {
+    let f = fixture(TaskKind::R2r);
+    let eps = episodes(TaskKind::R2r, 3);
+    let run = |seed| {
+        f.agent(config(Feedback::Sample { seed }, EndRule::BestStopProbability)).run(&eps, &mut |_| {}).expect("run")
+    };
+    let (a, b, c) = (run(7), run(7), run(8));
+    check_invariants(&f, &eps, &a, 15);
+    assert_eq!(a, b);
+    let actions = |r: &[EpisodeResult]| {
+        r.iter().map(|e| e.record.steps.iter().map(|s| s.action).collect::<Vec<_>>()).collect::<Vec<_>>()
+    };
+    assert_ne!(actions(&a), actions(&c), "seeds 7 and 8 drew the same actions");
+}
+
+#[test]
+fn reverie_names_a_visible_object_at_the_final_node() {
+    let f = fixture(TaskKind::Reverie);
+    let eps = episodes(TaskKind::Reverie, 3);
+    let results = f.agent(config(Feedback::Argmax, EndRule::BestStopProbability)).run(&eps, &mut |_| {}).expect("run");
+    check_invariants(&f, &eps, &results, 15);
+    let bboxes: BBoxesFile =
+        serde_json::from_slice(&std::fs::read(world_dir().join("reverie/BBoxes.json")).expect("read")).expect("json");
+    for r in &results {
+        let last = r.record.path().last().cloned().expect("path");
+        let seen = bboxes.get(&format!("{}_{last}", r.scan)).map(|m| m.len()).unwrap_or(0);
+        match &r.record.pred_obj_id {
+            Some(id) => assert!(bboxes[&format!("{}_{last}", r.scan)].contains_key(id), "{}: {id}", r.instr_id),
+            None => assert_eq!(seen, 0, "{}: objects in view but none named", r.instr_id),
+        }
+    }
+    let report = evaluate(&f, TaskKind::Reverie, &results);
+    assert_eq!(report.items.len(), eps.len());
+}
+
+/// Claims the right width but returns a view short: the loop must refuse it by name.
+struct Truncated<'a>(&'a SemanticHistogramFeatures);
+
+impl FeatureSource for Truncated<'_> {
+    fn dim(&self) -> usize {
+        self.0.dim()
+    }
+    fn features(&self, scan: &str, viewpoint: &str) -> sali_agent::Result<Arc<ViewpointFeatures>> {
+        let mut f = (*self.0.features(scan, viewpoint)?).clone();
+        f.views.truncate(35 * f.dim);
+        Ok(Arc::new(f))
+    }
+}
+
+#[test]
+fn bad_input_is_a_typed_error() {
+    let f = fixture(TaskKind::R2r);
+    let good = episodes(TaskKind::R2r, 1);
+    let agent = f.agent(config(Feedback::Argmax, EndRule::BestStopProbability));
+
+    let mut bad = good.clone();
+    bad[0].scan = "NoSuchScan".into();
+    let err = agent.run(&bad, &mut |_| {}).expect_err("unknown scan");
+    assert!(matches!(&err, AgentError::UnknownScan { scan, .. } if scan == "NoSuchScan"), "{err}");
+
+    let mut bad = good.clone();
+    bad[0].start = "nowhere".into();
+    let err = agent.run(&bad, &mut |_| {}).expect_err("unknown viewpoint");
+    assert!(matches!(&err, AgentError::UnknownViewpoint { viewpoint, .. } if viewpoint == "nowhere"), "{err}");
+
+    let truncated = Truncated(&f.features);
+    let agent = Agent { features: &truncated, ..f.agent(config(Feedback::Argmax, EndRule::BestStopProbability)) };
+    let err = agent.run(&good, &mut |_| {}).expect_err("short features");
+    assert!(
+        matches!(&err, AgentError::FeatureShape { expected, got, .. } if *expected == 36 * DIM && *got == 35 * DIM),
+        "{err}"
+    );
+
+    let mut no_goal = good.clone();
+    no_goal[0].path.truncate(1);
+    let agent = f.agent(config(Feedback::Teacher, EndRule::StayAtStop));
+    let err = agent.run(&no_goal, &mut |_| {}).expect_err("teacher without goal");
+    assert!(matches!(err, AgentError::MissingGoal { .. }), "{err}");
+
+    let err = load_episodes(&world_dir(), TaskKind::R2r, "no_such_split").expect_err("no split");
+    assert!(matches!(err, AgentError::NoEpisodes { .. }), "{err}");
+}

@@ -1,0 +1,149 @@
+//! `cargo xtask eval --world DIR --split SPLIT --task r2r|reverie --memory reality`: run the agent over a world's
+//! split, write the submission, and score it with sali-eval (official protocol).
+
+use std::path::Path;
+use std::sync::Arc;
+
+use anyhow::{Context, bail};
+use candle_core::Device;
+use sali_agent::{Agent, AgentConfig, HistogramConfig, SemanticHistogramFeatures, TaskKind, load_episodes};
+use sali_env::observe::{ObservationSource, RenderSource};
+use sali_env::render::{PanoramaConfig, ViewConfig};
+use sali_env::stream::WorldData;
+use sali_eval::report::{JsonOutput, results_table, subset_summaries};
+use sali_eval::{
+    Annotations, BBoxesFile, Connectivity, EvalConfig, Evaluator, ObjectVisibility, Protocol, Submission,
+    SubmissionFormat,
+};
+use sali_policy::tokenizer::BertTokenizer;
+use sali_policy::{Config, GlocalTextPathNavCMT};
+
+/// Which memory the agent keeps (the paper's Table 2 rows); only reality runs until imagination lands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Memory {
+    /// Real nodes only (M = 0).
+    Reality,
+}
+
+/// What an agent run needs, from the flags.
+#[derive(Debug)]
+pub struct AgentRun<'a> {
+    pub world: &'a Path,
+    pub split: &'a str,
+    pub task: TaskKind,
+    pub memory: Memory,
+    pub weights: &'a Path,
+    pub out: &'a Path,
+    pub json: bool,
+}
+
+pub fn run(a: &AgentRun<'_>) -> anyhow::Result<()> {
+    let Memory::Reality = a.memory;
+    let episodes = load_episodes(a.world, a.task, a.split)?;
+    let cfg_path = a.weights.join("config.json");
+    let weights_path = a.weights.join("weights.safetensors");
+    if !cfg_path.is_file() || !weights_path.is_file() {
+        bail!(
+            "no policy weights in {} (need config.json and weights.safetensors; pass --weights DIR)",
+            a.weights.display()
+        );
+    }
+    let cfg = Config::from_file(&cfg_path).with_context(|| format!("reading {}", cfg_path.display()))?;
+    if (a.task == TaskKind::Reverie) != cfg.has_objects() {
+        bail!(
+            "{}: a {} model (obj_feat_size {}) cannot run task {}",
+            cfg_path.display(),
+            if cfg.has_objects() { "REVERIE" } else { "R2R" },
+            cfg.obj_feat_size,
+            a.task.name()
+        );
+    }
+    let model = GlocalTextPathNavCMT::from_safetensors(&weights_path, &cfg, &Device::Cpu)
+        .with_context(|| format!("the weights {} do not fit {}", weights_path.display(), cfg_path.display()))?;
+    let vocab = [a.weights.join("vocab.txt"), crate::project_root().join("fixtures/vocab.txt")]
+        .into_iter()
+        .find(|p| p.is_file())
+        .context("no vocab.txt beside the weights nor in fixtures/")?;
+    let tokenizer =
+        BertTokenizer::from_vocab_file(&vocab, 200).with_context(|| format!("reading {}", vocab.display()))?;
+
+    let data = Arc::new(WorldData::from_dir(a.world).with_context(|| format!("reading {}", a.world.display()))?);
+    let bboxes_path = a.world.join("reverie/BBoxes.json");
+    let bboxes: Option<BBoxesFile> = match a.task {
+        TaskKind::R2r => None,
+        TaskKind::Reverie => Some(
+            serde_json::from_slice(
+                &std::fs::read(&bboxes_path).with_context(|| format!("reading {}", bboxes_path.display()))?,
+            )
+            .with_context(|| format!("parsing {}", bboxes_path.display()))?,
+        ),
+    };
+    // The oracle-style baseline features until the learned encoder's feature file lands.
+    let features = SemanticHistogramFeatures::new(
+        data.clone(),
+        bboxes,
+        HistogramConfig { dim: cfg.image_feat_size, ..HistogramConfig::default() },
+    )?;
+    let connectivity = Connectivity::load_all(&a.world.join("connectivity"))?;
+    let scans: Vec<String> = data.scans().map(str::to_owned).collect();
+    let source: Arc<dyn ObservationSource> =
+        Arc::new(RenderSource::from_world_dir(a.world, &scans, PanoramaConfig { height: 64 }, ViewConfig::default())?);
+    let agent = Agent {
+        model: &model,
+        tokenizer: &tokenizer,
+        features: &features,
+        connectivity: &connectivity,
+        source,
+        config: AgentConfig::default(),
+    };
+
+    let bar = indicatif::ProgressBar::new(episodes.len() as u64).with_style(
+        indicatif::ProgressStyle::with_template("{msg} {bar:40} {pos}/{len} episodes, {elapsed} (eta {eta})")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar.set_message(format!("{} {}", a.task.name(), a.split));
+    let results = agent.run(&episodes, &mut |done| bar.set_position(done as u64))?;
+    bar.finish_and_clear();
+
+    std::fs::create_dir_all(a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let stem = match a.task {
+        TaskKind::R2r => format!("submit_{}", a.split),
+        TaskKind::Reverie => format!("submit_{}_reverie", a.split),
+    };
+    let sub_path = a.out.join(format!("{stem}.json"));
+    let submission = sali_agent::submission_json(&results, &connectivity, a.task)?;
+    write(&sub_path, &serde_json::to_string(&submission)?)?;
+    write(&a.out.join(format!("{stem}_records.json")), &serde_json::to_string(&results)?)?;
+
+    // Score the file as written, as `sali-eval` on its own would.
+    let ann_path = sali_agent::annotation_path(a.world, a.task, a.split);
+    let (ann, vis) = match a.task {
+        TaskKind::R2r => (Annotations::load_r2r(&[&ann_path])?, None),
+        TaskKind::Reverie => (Annotations::load_reverie(&[&ann_path])?, Some(ObjectVisibility::load(&bboxes_path)?)),
+    };
+    let sub = Submission::load(&sub_path, SubmissionFormat::Auto)?;
+    let config = EvalConfig { protocol: Protocol::Official, allow_jumps: false };
+    let report = Evaluator::new(&connectivity, &ann, vis.as_ref()).evaluate(&sub, &config)?;
+    let subsets = subset_summaries(&report, &ann);
+    let json = JsonOutput {
+        task: report.task,
+        protocol: Protocol::Official,
+        summary: &report.summary,
+        warnings: report.warnings.len(),
+        subsets: Some(subsets.clone()),
+    };
+    let json_text = serde_json::to_string_pretty(&json)?;
+    write(&a.out.join(format!("metrics_{stem}.json")), &json_text)?;
+    if a.json {
+        println!("{json_text}");
+    } else {
+        let label = format!("{} {} reality (histogram features)", a.task.name(), a.split);
+        println!("{}", results_table(&report, &label, Some(&subsets)));
+        println!("wrote {} and its metrics to {}", sub_path.display(), a.out.display());
+    }
+    Ok(())
+}
+
+fn write(path: &Path, text: &str) -> anyhow::Result<()> {
+    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+}
