@@ -216,3 +216,105 @@ impl Navigator for ModelNavigator<'_> {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+
+    use sali_graph::{Candidate, Observation};
+
+    use super::*;
+    use crate::features::ViewpointFeatures;
+    use crate::rollout::CandidateView;
+
+    /// View `ix`'s feature is `[ix, ix]`; one object.
+    struct Indexed;
+
+    impl FeatureSource for Indexed {
+        fn dim(&self) -> usize {
+            2
+        }
+        fn features(&self, _: &str, _: &str) -> Result<Arc<ViewpointFeatures>> {
+            let views = (0..NUM_VIEWS).flat_map(|ix| [ix as f32; 2]).collect();
+            let objects = vec![crate::features::ObjectFeature {
+                obj_id: "7".into(),
+                feature: vec![-1.0, -1.0],
+                heading: 0.5,
+                elevation: 0.0,
+                box_fts: [0.1, 0.2, 0.02],
+            }];
+            Ok(Arc::new(ViewpointFeatures { dim: 2, views, objects }))
+        }
+    }
+
+    fn obs(views: &[usize]) -> StepObservation {
+        let candidates = (0..views.len())
+            .map(|k| Candidate { viewpoint_id: format!("c{k}"), position_in_world: [k as f64 + 1.0, 0.0, 0.0] })
+            .collect();
+        StepObservation {
+            scan: "s".into(),
+            view_index: 13,
+            observation: Observation {
+                viewpoint: "here".into(),
+                position_in_world: [0.0; 3],
+                heading: 0.0,
+                elevation: 0.0,
+                candidates,
+            },
+            candidate_views: views
+                .iter()
+                .map(|&v| CandidateView { view_index: v, heading: 1.0 + v as f64, elevation: 0.1 })
+                .collect(),
+        }
+    }
+
+    #[test]
+    fn candidates_come_first_then_unused_views_then_objects() {
+        // Two candidates share view 14: its feature appears twice, and view_lens = 3 + 36 - 2 = 37.
+        let batch = [obs(&[14, 3, 14]), obs(&[5])];
+        let (inp, ids) = panorama_inputs(&Indexed, &batch, true).expect("inputs");
+        assert_eq!(inp.view_lens.to_vec1::<i64>().expect("lens"), [37, 36]);
+        assert_eq!(inp.obj_lens.as_ref().expect("objects").to_vec1::<i64>().expect("lens"), [1, 1]);
+        assert_eq!(ids, [vec!["7".to_string()], vec!["7".to_string()]]);
+        let fts = inp.view_img_fts.to_vec3::<f32>().expect("fts");
+        let order: Vec<f32> = fts[0].iter().map(|r| r[0]).collect();
+        let rest: Vec<f32> = (0..36).filter(|ix| ![3, 14].contains(ix)).map(|ix| ix as f32).collect();
+        assert_eq!(order[..3], [14.0, 3.0, 14.0]);
+        assert_eq!(order[3..37], rest[..]);
+        // Sample 1 is padded to 37 view rows with zeros.
+        assert_eq!(fts[1][36], [0.0, 0.0]);
+        let nav = inp.nav_types.to_vec2::<i64>().expect("nav");
+        assert_eq!(&nav[0][..4], [1, 1, 1, 0]);
+        assert_eq!(nav[0][37], 2);
+        assert_eq!(nav[1][36], 2);
+        assert_eq!(nav[1][37], 0);
+        // Angles relative to view 13 (heading 30°, elevation 0): the candidate's own angle, then the view's.
+        let loc = inp.loc_fts.to_vec3::<f32>().expect("loc");
+        let base = 30f64.to_radians();
+        assert!((loc[0][0][0] - ((15.0 - base) as f32).sin()).abs() < 1e-6);
+        assert!((loc[0][0][2] - 0.1f32.sin()).abs() < 1e-6);
+        assert_eq!(loc[0][0][4..], [1.0, 1.0, 1.0]);
+        let (h0, e0) = view_angles(0);
+        assert!((loc[0][3][1] - ((h0 - base) as f32).cos()).abs() < 1e-6);
+        assert!((loc[0][3][2] - (e0 as f32).sin()).abs() < 1e-6);
+        assert_eq!(loc[0][37][4..], [0.1, 0.2, 0.02]);
+    }
+
+    #[test]
+    fn short_or_wide_features_are_refused() {
+        struct Wrong;
+        impl FeatureSource for Wrong {
+            fn dim(&self) -> usize {
+                2
+            }
+            fn features(&self, _: &str, _: &str) -> Result<Arc<ViewpointFeatures>> {
+                Ok(Arc::new(ViewpointFeatures { dim: 3, views: vec![0.0; 36 * 3], objects: Vec::new() }))
+            }
+        }
+        let err = panorama_inputs(&Wrong, &[obs(&[1])], false).expect_err("wrong width");
+        assert!(matches!(err, AgentError::FeatureShape { expected: 2, got: 3, .. }), "{err}");
+        let mut bad = obs(&[1]);
+        bad.candidate_views.clear();
+        assert!(matches!(panorama_inputs(&Indexed, &[bad], false), Err(AgentError::Config(_))));
+    }
+}

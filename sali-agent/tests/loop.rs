@@ -150,6 +150,27 @@ fn argmax_batch_runs_end_to_end_with_duet_invariants() {
 }
 
 #[test]
+fn the_last_allowed_step_ends_the_episode() {
+    let f = fixture(TaskKind::R2r);
+    let eps = episodes(TaskKind::R2r, 5);
+    let cfg = AgentConfig { max_action_len: 2, ..config(Feedback::Teacher, EndRule::StayAtStop) };
+    let results = f.agent(cfg).run(&eps, &mut |_| {}).expect("run");
+    check_invariants(&f, &eps, &results, 2);
+    let mut cut = 0;
+    for r in &results {
+        let last = r.record.steps.last().expect("a step");
+        if last.action != 0 {
+            // The teacher still wanted to move, but step max_action_len - 1 stops it where it is.
+            assert_eq!(r.record.end, Some(sali_agent::EndReason::MaxLength), "{}", r.instr_id);
+            assert_eq!(last.target, None);
+            assert_eq!(r.record.legs.len(), 2, "{}", r.instr_id);
+            cut += 1;
+        }
+    }
+    assert!(cut > 0, "every annotated path was shorter than two actions");
+}
+
+#[test]
 fn teacher_with_the_expert_reaches_every_goal() {
     let f = fixture(TaskKind::R2r);
     let eps = episodes(TaskKind::R2r, 5);
@@ -174,6 +195,14 @@ fn sampling_is_deterministic_for_a_seed() {
     let (a, b, c) = (run(7), run(7), run(8));
     check_invariants(&f, &eps, &a, 15);
     assert_eq!(a, b);
+    // DUET's training rollouts stop as soon as the agent stands on the goal.
+    for (ep, r) in eps.iter().zip(&a) {
+        let at_goal = r.record.steps.iter().position(|s| Some(s.viewpoint.as_str()) == ep.goal());
+        if let Some(k) = at_goal {
+            assert_eq!(k + 1, r.record.steps.len(), "{}: went on past the goal", ep.instr_id);
+            assert_eq!(r.record.steps[k].action, 0);
+        }
+    }
     let actions = |r: &[EpisodeResult]| {
         r.iter().map(|e| e.record.steps.iter().map(|s| s.action).collect::<Vec<_>>()).collect::<Vec<_>>()
     };
