@@ -6,7 +6,7 @@ use std::sync::Arc;
 use sali_env::episodes::heading_between;
 use sali_env::observe::ObservationSource;
 use sali_eval::{Connectivity, SubmissionItem};
-use sali_graph::MemoryConfig;
+use sali_graph::{ExportConfig, MemoryConfig};
 use sali_policy::GlocalTextPathNavCMT;
 use sali_policy::tokenizer::BertTokenizer;
 use serde::{Deserialize, Serialize};
@@ -46,6 +46,8 @@ pub struct AgentConfig {
     pub memory: MemoryConfig,
     /// Imagination (reality only for now).
     pub imagination: ImaginationConfig,
+    /// Memory snapshots in the step records (`None`: none).
+    pub snapshots: Option<ExportConfig>,
 }
 
 impl Default for AgentConfig {
@@ -58,6 +60,7 @@ impl Default for AgentConfig {
             end: EndRule::BestStopProbability,
             memory: MemoryConfig::default(),
             imagination: ImaginationConfig::default(),
+            snapshots: None,
         }
     }
 }
@@ -85,8 +88,9 @@ pub struct Agent<'a> {
     pub features: &'a dyn FeatureSource,
     /// The scans' navigation graphs.
     pub connectivity: &'a Connectivity,
-    /// The simulators' panoramas (read by imagination).
-    pub source: Arc<dyn ObservationSource>,
+    /// The simulators' panoramas (read by imagination); `None` for a run on precomputed features alone (real
+    /// Matterport connectivity without images), where asking for a panorama is an error.
+    pub source: Option<Arc<dyn ObservationSource>>,
     /// Settings.
     pub config: AgentConfig,
 }
@@ -112,10 +116,11 @@ impl Agent<'_> {
                 c.imagination.depth
             )));
         }
-        let rollout = RolloutConfig { max_action_len: c.max_action_len, end: c.end, memory: c.memory };
+        let rollout =
+            RolloutConfig { max_action_len: c.max_action_len, end: c.end, memory: c.memory, snapshots: c.snapshots };
         let mut out = Vec::with_capacity(episodes.len());
         for (k, chunk) in episodes.chunks(c.batch_size).enumerate() {
-            let mut world = SimWorld::new(self.connectivity, &self.source, chunk)?;
+            let mut world = SimWorld::new(self.connectivity, self.source.clone(), chunk)?;
             let mut goals = Vec::with_capacity(chunk.len());
             for (i, ep) in chunk.iter().enumerate() {
                 let goal = match ep.goal() {

@@ -28,7 +28,7 @@
 //!     Arc::new(RenderSource::from_world_dir(dir, &scans, Default::default(), Default::default())?);
 //! let connectivity = sali_eval::Connectivity::load_all(&dir.join("connectivity"))?;
 //! let agent = Agent { model: &model, tokenizer: &tokenizer, features: &features, connectivity: &connectivity,
-//!                     source, config: AgentConfig::default() };
+//!                     source: Some(source), config: AgentConfig::default() };
 //! let results = agent.run(&load_episodes(dir, TaskKind::R2r, "val_unseen")?, &mut |_done| {})?;
 //! let submission = sali_agent::submission(&results, &connectivity)?; // Vec<sali_eval::SubmissionItem>
 //! # Ok(()) }
@@ -58,3 +58,6 @@ pub use rollout::{
 };
 pub use rules::{Feedback, FeedbackRule, Goal};
 pub use world::{SharedSource, SimWorld};
+
+/// The memory's settings and snapshots, as `AgentConfig` / `RolloutConfig` name them.
+pub use sali_graph::{ExportConfig, MemoryConfig, MemorySnapshot};

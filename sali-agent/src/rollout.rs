@@ -14,7 +14,10 @@
 
 use std::collections::BTreeMap;
 
-use sali_graph::{HostTensor, HybridMemory, MemoryConfig, Observation, PolicyInputs, SampleInput, StepPanorama};
+use sali_graph::{
+    ExportConfig, HostTensor, HybridMemory, MemoryConfig, MemorySnapshot, Observation, PolicyInputs, SampleInput,
+    StepPanorama,
+};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{AgentError, Result};
@@ -160,11 +163,13 @@ pub struct RolloutConfig {
     pub end: EndRule,
     /// The memory's settings.
     pub memory: MemoryConfig,
+    /// Record a snapshot of each sample's memory at every step (for pictures of the map); `None` records none.
+    pub snapshots: Option<ExportConfig>,
 }
 
 impl Default for RolloutConfig {
     fn default() -> Self {
-        Self { max_action_len: 15, end: EndRule::default(), memory: MemoryConfig::default() }
+        Self { max_action_len: 15, end: EndRule::default(), memory: MemoryConfig::default(), snapshots: None }
     }
 }
 
@@ -202,6 +207,8 @@ pub struct StepRecord {
     pub expert: Option<usize>,
     /// REVERIE: the object the object head chose here.
     pub object: Option<String>,
+    /// The memory as navigation saw it (after this step's update and imagination), when asked for.
+    pub memory: Option<MemorySnapshot>,
 }
 
 /// What the driver produced for one sample.
@@ -377,6 +384,7 @@ pub fn run_rollout(
                 target: target.clone(),
                 expert: decision.expert,
                 object,
+                memory: config.snapshots.map(|c| memories[i].snapshot(c)).transpose()?,
             });
 
             let graph = memories[i].graph();

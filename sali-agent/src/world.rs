@@ -12,9 +12,9 @@ use crate::episodes::Episode;
 use crate::error::{AgentError, Result};
 use crate::rollout::{CandidateView, EpisodeWorld, StepObservation};
 
-/// An observation source shared by the batch's simulators.
+/// An observation source shared by the batch's simulators; `None` refuses every panorama (features-only runs).
 #[derive(Clone)]
-pub struct SharedSource(pub Arc<dyn ObservationSource>);
+pub struct SharedSource(pub Option<Arc<dyn ObservationSource>>);
 
 impl std::fmt::Debug for SharedSource {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -22,13 +22,23 @@ impl std::fmt::Debug for SharedSource {
     }
 }
 
+impl SharedSource {
+    fn source(&self, scan: &str, viewpoint: &str) -> sali_env::Result<&Arc<dyn ObservationSource>> {
+        self.0.as_ref().ok_or_else(|| {
+            sali_env::EnvError::config(format!(
+                "{scan}/{viewpoint}: this run has precomputed features only, no panoramas (no observation source)"
+            ))
+        })
+    }
+}
+
 impl ObservationSource for SharedSource {
     fn panorama(&self, scan: &str, viewpoint: &str) -> sali_env::Result<Arc<Frame>> {
-        self.0.panorama(scan, viewpoint)
+        self.source(scan, viewpoint)?.panorama(scan, viewpoint)
     }
 
     fn views(&self, scan: &str, viewpoint: &str) -> sali_env::Result<Arc<Vec<Frame>>> {
-        self.0.views(scan, viewpoint)
+        self.source(scan, viewpoint)?.views(scan, viewpoint)
     }
 }
 
@@ -54,8 +64,13 @@ pub struct SimWorld {
 
 impl SimWorld {
     /// Start `episodes` over `connectivity`; the simulators' panoramas come from `source` (read by imagination,
-    /// not by the reality-only loop). Unknown scans or start viewpoints are typed errors naming the episode.
-    pub fn new(connectivity: &Connectivity, source: &Arc<dyn ObservationSource>, episodes: &[Episode]) -> Result<Self> {
+    /// not by the reality-only loop; `None` for features-only runs). Unknown scans or start viewpoints are typed
+    /// errors naming the episode.
+    pub fn new(
+        connectivity: &Connectivity,
+        source: Option<Arc<dyn ObservationSource>>,
+        episodes: &[Episode],
+    ) -> Result<Self> {
         let mut slots = Vec::with_capacity(episodes.len());
         for ep in episodes {
             let graph = connectivity

@@ -72,7 +72,7 @@ impl Fixture {
             tokenizer: &self.tokenizer,
             features: &self.features,
             connectivity: &self.connectivity,
-            source: self.source.clone(),
+            source: Some(self.source.clone()),
             config,
         }
     }
@@ -174,10 +174,22 @@ fn the_last_allowed_step_ends_the_episode() {
 fn teacher_with_the_expert_reaches_every_goal() {
     let f = fixture(TaskKind::R2r);
     let eps = episodes(TaskKind::R2r, 5);
-    let cfg = config(Feedback::Teacher, EndRule::StayAtStop);
+    let cfg = AgentConfig {
+        snapshots: Some(sali_graph::ExportConfig::default()),
+        ..config(Feedback::Teacher, EndRule::StayAtStop)
+    };
     let results = f.agent(cfg).run(&eps, &mut |_| {}).expect("run");
     check_invariants(&f, &eps, &results, cfg.max_action_len);
     for (ep, r) in eps.iter().zip(&results) {
+        // Each step's memory snapshot holds exactly the map's real nodes, in gmap order's set.
+        for s in &r.record.steps {
+            let snap = s.memory.as_ref().expect("snapshot asked for");
+            let mut in_snap: Vec<&str> = snap.nodes.iter().map(|n| n.viewpoint.as_str()).collect();
+            let mut in_map: Vec<&str> = s.gmap_vpids.iter().flatten().map(String::as_str).collect();
+            in_snap.sort_unstable();
+            in_map.sort_unstable();
+            assert_eq!(in_snap, in_map, "{} step {}", ep.instr_id, s.t);
+        }
         assert_eq!(r.record.path().last().map(String::as_str), ep.goal(), "{}", ep.instr_id);
         assert!(r.record.steps.iter().all(|s| s.expert == Some(s.action)), "{}", ep.instr_id);
     }

@@ -93,7 +93,7 @@ pub fn run(a: &AgentRun<'_>) -> anyhow::Result<()> {
         tokenizer: &tokenizer,
         features: &features,
         connectivity: &connectivity,
-        source,
+        source: Some(source),
         config: AgentConfig::default(),
     };
 
