@@ -83,6 +83,34 @@ pub enum PolicyError {
         /// The tensor name.
         name: String,
     },
+    /// A feature file is well-formed safetensors but not a valid feature file (layout, index, offsets).
+    #[error("{path}: not a valid feature file: {message}")]
+    FeatureFile {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// Features have another width than the model needs.
+    #[error("{path}: features are {found} wide, expected {expected}")]
+    FeatureSize {
+        /// The file.
+        path: PathBuf,
+        /// Width the caller needs (the policy's `image_feat_size`).
+        expected: usize,
+        /// Width in the file.
+        found: usize,
+    },
+    /// A feature file has no row for a viewpoint.
+    #[error("{path}: no features for scan {scan} viewpoint {viewpoint}")]
+    UnknownViewpoint {
+        /// The file.
+        path: PathBuf,
+        /// Scan id.
+        scan: String,
+        /// Viewpoint id.
+        viewpoint: String,
+    },
     /// The tokenizer could not be built or failed on a text.
     #[error("tokenizer: {0}")]
     Tokenizer(String),

@@ -2,6 +2,7 @@
 
 mod common;
 mod convert;
+mod features;
 mod loading;
 mod parity;
 mod sali;

@@ -7,10 +7,12 @@ mod check_parity;
 mod closed_loop;
 mod convert_duet;
 mod eval;
+mod features;
 mod fuzz;
 mod gen_vocab;
 mod gen_world;
 mod reproject;
+mod train;
 mod world_stats;
 
 use std::path::PathBuf;
@@ -43,6 +45,10 @@ enum Task {
     ConvertDuet(convert_duet::ConvertDuetArgs),
     /// Run the candle policy on a reference folder and compare every tensor with DUET's.
     CheckParity(check_parity::CheckParityArgs),
+    /// Train a model from seeds on a procedural world (weights + manifest + JSONL log).
+    Train(train::TrainArgs),
+    /// Precompute a world's view and REVERIE object features with a trained view encoder (one file per world).
+    Features(features::FeaturesArgs),
     /// Fuzz the readers of users' files (cargo-fuzz on nightly; `fuzz/`, outside the workspace).
     Fuzz(fuzz::FuzzArgs),
 }
@@ -71,6 +77,8 @@ fn main() -> std::process::ExitCode {
         Task::Reproject(args) => reproject::run(args),
         Task::ConvertDuet(args) => convert_duet::run(args),
         Task::CheckParity(args) => check_parity::run(args),
+        Task::Train(args) => train::run(&args),
+        Task::Features(args) => features::run(&args),
         Task::Fuzz(args) => fuzz::run(&args),
     };
     match result {

@@ -1,0 +1,27 @@
+//! Training loops for SALI's models on procedural worlds, starting with the view encoder, and the per-world
+//! feature files the policy reads.
+//!
+//! * [`WorldViews`] opens a world directory (graphs, scenes, houses) and renders views with their free targets
+//!   (semantic histogram, objects in view, room type) on demand; [`ViewBatches`] draws seeded, deterministic
+//!   batches from a split's houses.
+//! * [`train_view_encoder`] pre-trains `sali_policy::ViewEncoderPretraining` with candle autograd and AdamW,
+//!   keeping the checkpoint with the best validation loss (val_unseen houses), with a JSONL log, a progress bar
+//!   and a manifest (seed, config, command, commit, metrics); outputs appear atomically.
+//! * [`extract_features`] runs a trained encoder over every viewpoint of a world (36 views + REVERIE object
+//!   crops) into one `sali_policy::FeatureFile`.
+//!
+//! Models, their keys and losses live in `sali-policy`; this crate holds data, loops and outputs.
+
+mod checkpoint;
+mod error;
+mod features;
+mod view_data;
+mod view_training;
+
+pub use checkpoint::{Manifest, Provenance, load_manifest, save_tensors};
+pub use error::{Result, TrainError};
+pub use features::{FeatureConfig, FeatureStats, extract_features, read_bboxes};
+pub use view_data::{ViewBatch, ViewBatches, ViewDataConfig, WorldViews};
+pub use view_training::{
+    CHECKPOINT_FILE, LOG_FILE, MANIFEST_FILE, StepRecord, TrainReport, ViewTrainConfig, train_view_encoder,
+};

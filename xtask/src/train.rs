@@ -1,0 +1,107 @@
+//! `cargo xtask train <model>`: train a model from seeds on a procedural world and write its weights directory
+//! (safetensors + `manifest.json` + `train_log.jsonl`). The loops live in `sali-train`.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use sali_train::{Provenance, ViewTrainConfig, WorldViews, train_view_encoder};
+
+/// Flags of `train`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct TrainArgs {
+    /// The model to train.
+    #[command(subcommand)]
+    pub model: TrainModel,
+}
+
+/// Trainable models.
+#[derive(Debug, Clone, clap::Subcommand)]
+pub enum TrainModel {
+    /// The view encoder (CNN over a view's RGB + depth), on objects in view, semantic histogram and room type.
+    ViewEncoder(ViewEncoderArgs),
+}
+
+/// Flags of `train view-encoder`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ViewEncoderArgs {
+    /// World directory (from `cargo xtask gen-world`): trains on its train houses, validates on val_unseen.
+    #[arg(long)]
+    pub world: PathBuf,
+    /// Optimiser steps.
+    #[arg(long, default_value_t = 2000)]
+    pub steps: usize,
+    /// Seed of initial weights and batches.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output directory (`model.safetensors`, `manifest.json`, `train_log.jsonl`).
+    #[arg(long, default_value = "fixtures/weights/view-encoder")]
+    pub out: PathBuf,
+    /// Validate every this many steps.
+    #[arg(long, default_value_t = 100)]
+    pub eval_every: usize,
+}
+
+/// `git rev-parse HEAD`, `-dirty` when the tree has changes; `unknown` outside a checkout.
+pub(crate) fn commit() -> String {
+    let git = |args: &[&str]| {
+        std::process::Command::new("git")
+            .args(args)
+            .current_dir(crate::project_root())
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_owned())
+    };
+    match git(&["rev-parse", "HEAD"]) {
+        Some(head) => {
+            let dirty = git(&["status", "--porcelain", "--untracked-files=no"]).is_some_and(|s| !s.is_empty());
+            if dirty { format!("{head}-dirty") } else { head }
+        }
+        None => "unknown".into(),
+    }
+}
+
+/// The command line as typed (for manifests).
+pub(crate) fn command_line() -> String {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    format!("cargo xtask {}", args.join(" "))
+}
+
+pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
+    match &args.model {
+        TrainModel::ViewEncoder(a) => view_encoder(a),
+    }
+}
+
+fn view_encoder(args: &ViewEncoderArgs) -> anyhow::Result<()> {
+    let world = WorldViews::open(&args.world).with_context(|| format!("reading world {}", args.world.display()))?;
+    let cfg = ViewTrainConfig { steps: args.steps, seed: args.seed, eval_every: args.eval_every, ..Default::default() };
+    let provenance = Provenance { command: command_line(), commit: commit(), world: args.world.clone() };
+    let start = std::time::Instant::now();
+    let report = train_view_encoder(&world, &cfg, &provenance, Some(&args.out), std::io::stderr().is_terminal())
+        .context("training the view encoder")?;
+    let secs = start.elapsed().as_secs_f64();
+    println!(
+        "view encoder: {} encoder + {} head parameters, {} steps in {secs:.1} s ({:.0} ms/step)",
+        report.parameters.0,
+        report.parameters.1,
+        report.steps.len(),
+        1000.0 * secs / report.steps.len().max(1) as f64
+    );
+    for (step, loss) in &report.validation {
+        println!("  step {step:>6}  val loss {loss:.4}");
+    }
+    println!(
+        "best: step {} val loss {:.4} (room accuracy {:.3}); wrote {}",
+        report.best.0,
+        report.best.1,
+        report.best_room_accuracy,
+        display(&args.out)
+    );
+    Ok(())
+}
+
+fn display(p: &Path) -> String {
+    p.display().to_string()
+}
