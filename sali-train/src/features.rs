@@ -172,3 +172,37 @@ pub fn read_bboxes(world_dir: &Path) -> Result<Option<BBoxesFile>> {
     let bytes = std::fs::read(&path).map_err(|e| io_err(&path, e))?;
     serde_json::from_slice(&bytes).map(Some).map_err(|e| TrainError::Json { path, message: e.to_string() })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn box_centre_directions_follow_the_view_geometry() {
+        // The frame centre of view 13 looks at heading 30°, elevation 0; of view 26, heading 60°, elevation +30°.
+        let [h, e] = box_direction(13, 320.0, 240.0);
+        assert!((h - 30f32.to_radians()).abs() < 1e-6 && e.abs() < 1e-6, "{h} {e}");
+        let [h, e] = box_direction(26, 320.0, 240.0);
+        assert!((h - 60f32.to_radians()).abs() < 1e-6 && (e - 30f32.to_radians()).abs() < 1e-6, "{h} {e}");
+        // The right edge of a horizon view is half the horizontal field of view to the right.
+        let half = (4.0f64 / 3.0 * 30f64.to_radians().tan()).atan() as f32;
+        let [h, e] = box_direction(12, 640.0, 240.0);
+        assert!((h - half).abs() < 1e-5 && e.abs() < 1e-6, "{h} {e}");
+        // The top edge of a horizon view is 30° up.
+        let [_, e] = box_direction(12, 320.0, 0.0);
+        assert!((e - 30f32.to_radians()).abs() < 1e-5, "{e}");
+    }
+
+    #[test]
+    fn objects_are_cropped_from_their_largest_box() {
+        let objects = BTreeMap::from([(
+            "5".to_string(),
+            BBoxObject {
+                name: "bed".into(),
+                visible_pos: vec![3, 4, 15],
+                bbox2d: vec![[0, 0, 10, 10], [5, 5, 100, 50], [0, 0, 20, 20]],
+            },
+        )]);
+        assert_eq!(object_crops(&objects), vec![("5".to_string(), 4, [5, 5, 100, 50])]);
+    }
+}
