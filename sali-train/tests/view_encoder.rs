@@ -104,3 +104,21 @@ fn toy_training_lowers_the_loss_and_repeats_by_seed() {
     assert!(objs.directions.iter().all(|d| d[0].is_finite() && d[1].abs() < 1.6));
     assert!(stats.objects > 0);
 }
+
+#[test]
+fn committed_weights_load_under_their_manifest() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/weights/view-encoder");
+    let manifest = load_manifest(&dir.join(MANIFEST_FILE)).unwrap();
+    assert_eq!(manifest.model, "view-encoder");
+    let cfg: ViewTrainConfig = serde_json::from_value(manifest.config).unwrap();
+    // The committed encoder's heads fit the world's vocabularies as this code builds them.
+    let current = ViewTrainConfig::default();
+    assert_eq!(
+        (cfg.encoder.num_object_classes, cfg.encoder.num_semantic_classes, cfg.encoder.num_room_types),
+        (current.encoder.num_object_classes, current.encoder.num_semantic_classes, current.encoder.num_room_types)
+    );
+    let weights = Weights::from_safetensors(&dir.join(&manifest.weights), &Device::Cpu).unwrap();
+    ViewEncoderPretraining::load(weights.root(), &cfg.encoder).unwrap();
+    weights.ensure_all_used().unwrap();
+    assert!(manifest.metrics["best_val_loss"] < manifest.metrics["initial_val_loss"]);
+}
