@@ -1,9 +1,9 @@
 //! Where the loop's view features come from: [`FeatureSource`] per (scan, viewpoint), and
 //! [`SemanticHistogramFeatures`], an oracle-style baseline source computed from the world's own renderer.
 //!
-//! The learned view encoder and the memory-mapped feature file (`sali-policy`'s `features`) plug in by
-//! implementing [`FeatureSource`]; the loop checks every answer's shape ([`ViewpointFeatures::validate`]),
-//! so a source of the wrong width is a typed error, not garbage.
+//! [`FileFeatures`] serves a feature file of the learned view encoder (`cargo xtask features`, read by
+//! `sali-policy`'s memory-mapped [`FeatureFile`]); the loop checks every answer's shape
+//! ([`ViewpointFeatures::validate`]), so a source of the wrong width is a typed error, not garbage.
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -13,6 +13,7 @@ use rand_chacha::ChaCha8Rng;
 use sali_env::render::{Frame, NUM_VIEWS, ViewConfig, view_angles};
 use sali_env::stream::WorldData;
 use sali_eval::BBoxesFile;
+use sali_policy::features::FeatureFile;
 
 use crate::error::{AgentError, Result};
 
@@ -27,7 +28,8 @@ pub struct ObjectFeature {
     pub heading: f64,
     /// Absolute elevation of the object's centre, radians.
     pub elevation: f64,
-    /// DUET's `obj_box_fts`: box width and height as fractions of the 640 × 480 view, and their product.
+    /// DUET's `obj_box_fts`: `[h / 480, w / 640, h·w / (480·640)]` for a box of `w × h` pixels in the 640 × 480 view
+    /// (height first, as DUET's `get_object_feature` writes it).
     pub box_fts: [f32; 3],
 }
 
@@ -195,7 +197,7 @@ impl SemanticHistogramFeatures {
                     feature: self.project(&describe(frame, x0, y0, x1, y1)),
                     heading: view_heading + (cx * half_h).atan(),
                     elevation: view_elevation + (cy * half_v).atan(),
-                    box_fts: [w as f32 / 640.0, h as f32 / 480.0, (w * h) as f32 / (640.0 * 480.0)],
+                    box_fts: box_fts(w as f32, h as f32),
                 });
             }
         }
@@ -212,6 +214,80 @@ impl SemanticHistogramFeatures {
             }
             Some(p) => (0..dim).map(|c| raw.iter().enumerate().map(|(r, v)| v * p[r * dim + c]).sum()).collect(),
         }
+    }
+}
+
+/// DUET's `obj_box_fts` of a `w × h` box in the 640 × 480 view.
+fn box_fts(w: f32, h: f32) -> [f32; 3] {
+    [h / 480.0, w / 640.0, (h * w) / (480.0 * 640.0)]
+}
+
+/// The features of a feature file written by `cargo xtask features` (the learned view encoder), as the loop reads
+/// them: views `[36, D]` and the REVERIE objects of each viewpoint (at most `max_objects`, in the file's order, as
+/// DUET's `get_object_feature` keeps the first ones). Decoded rows are cached.
+#[derive(Debug)]
+pub struct FileFeatures {
+    file: FeatureFile,
+    max_objects: usize,
+    cache: Mutex<HashMap<(String, String), Arc<ViewpointFeatures>>>,
+}
+
+impl FileFeatures {
+    /// Serve `file`, keeping at most `max_objects` objects per viewpoint (DUET's `max_objects`: 20 for REVERIE).
+    pub fn new(file: FeatureFile, max_objects: usize) -> Self {
+        Self { file, max_objects, cache: Mutex::default() }
+    }
+
+    /// The underlying file.
+    pub fn file(&self) -> &FeatureFile {
+        &self.file
+    }
+
+    fn read(&self, scan: &str, viewpoint: &str) -> Result<ViewpointFeatures> {
+        if !self.file.contains(scan, viewpoint) {
+            return Err(AgentError::UnknownViewpoint {
+                instr_id: String::new(),
+                scan: scan.into(),
+                viewpoint: viewpoint.into(),
+            });
+        }
+        let views: Vec<f32> = self.file.view_features(scan, viewpoint)?.flatten_all()?.to_vec1()?;
+        let found = self.file.object_features(scan, viewpoint)?;
+        let rows: Vec<Vec<f32>> =
+            if found.is_empty() { Vec::new() } else { found.features.to_dtype(candle_core::DType::F32)?.to_vec2()? };
+        let objects = found
+            .ids
+            .iter()
+            .zip(rows)
+            .zip(found.directions.iter().zip(&found.sizes))
+            .take(self.max_objects)
+            .map(|((id, feature), ([heading, elevation], [w, h]))| ObjectFeature {
+                obj_id: id.clone(),
+                feature,
+                heading: f64::from(*heading),
+                elevation: f64::from(*elevation),
+                box_fts: box_fts(*w, *h),
+            })
+            .collect();
+        Ok(ViewpointFeatures { dim: self.file.feature_size(), views, objects })
+    }
+}
+
+impl FeatureSource for FileFeatures {
+    fn dim(&self) -> usize {
+        self.file.feature_size()
+    }
+
+    fn features(&self, scan: &str, viewpoint: &str) -> Result<Arc<ViewpointFeatures>> {
+        let key = (scan.to_owned(), viewpoint.to_owned());
+        if let Some(hit) = self.cache.lock().ok().and_then(|c| c.get(&key).cloned()) {
+            return Ok(hit);
+        }
+        let features = Arc::new(self.read(scan, viewpoint)?);
+        if let Ok(mut c) = self.cache.lock() {
+            c.insert(key, features.clone());
+        }
+        Ok(features)
     }
 }
 

@@ -48,7 +48,8 @@ pub use agent::{Agent, AgentConfig, EpisodeResult, ImaginationConfig, submission
 pub use episodes::{Episode, TaskKind, annotation_path, load_episodes, r2r_episodes, reverie_episodes};
 pub use error::{AgentError, Result};
 pub use features::{
-    FeatureSource, HISTOGRAM_RAW_DIM, HistogramConfig, ObjectFeature, SemanticHistogramFeatures, ViewpointFeatures,
+    FeatureSource, FileFeatures, HISTOGRAM_RAW_DIM, HistogramConfig, ObjectFeature, SemanticHistogramFeatures,
+    ViewpointFeatures,
 };
 pub use navigator::{ModelNavigator, host_f32, navigation_inputs, panorama_inputs};
 pub use rollout::{

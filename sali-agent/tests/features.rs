@@ -41,3 +41,39 @@ fn padded_histograms_are_class_fractions_and_projections_are_seeded() {
     let err = padded.features("NoScan", &vp).expect_err("unknown scan");
     assert!(matches!(err, AgentError::UnknownScan { .. }), "{err}");
 }
+
+#[test]
+fn a_feature_file_serves_views_and_objects_in_duets_layout() {
+    use sali_policy::features::{FeatureFile, FeatureWriter, ObjectRecord};
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("features.safetensors");
+    let d = 3;
+    let mut writer = FeatureWriter::new(d, 0);
+    let views: Vec<f32> = (0..36 * d).map(|i| i as f32 * 0.5).collect();
+    let objects: Vec<ObjectRecord> = (0..3)
+        .map(|k| ObjectRecord {
+            id: format!("obj{k}"),
+            feature: vec![k as f32; d],
+            direction: [0.25 * k as f32, -0.1],
+            size: [64.0, 48.0 * (k + 1) as f32],
+        })
+        .collect();
+    writer.push("scanA", "vp1", &views, &[], &objects).expect("push");
+    writer.push("scanA", "vp2", &vec![1.0; 36 * d], &[], &[]).expect("push");
+    writer.write(&path).expect("write");
+
+    let source = sali_agent::FileFeatures::new(FeatureFile::open(&path).expect("open"), 2);
+    assert_eq!(source.dim(), d);
+    let f = source.features("scanA", "vp1").expect("vp1");
+    f.validate("scanA", "vp1", d).expect("valid");
+    assert_eq!(f.views, views);
+    // At most `max_objects`, in the file's order; DUET's box features put the height first.
+    assert_eq!(f.objects.iter().map(|o| o.obj_id.as_str()).collect::<Vec<_>>(), ["obj0", "obj1"]);
+    let o = &f.objects[1];
+    assert_eq!(o.feature, vec![1.0; d]);
+    assert_eq!((o.heading as f32, o.elevation as f32), (0.25, -0.1));
+    assert_eq!(o.box_fts, [96.0 / 480.0, 64.0 / 640.0, 96.0 * 64.0 / (480.0 * 640.0)]);
+    assert!(source.features("scanA", "vp2").expect("vp2").objects.is_empty());
+    let err = source.features("scanA", "nowhere").expect_err("unknown viewpoint");
+    assert!(matches!(err, AgentError::UnknownViewpoint { ref viewpoint, .. } if viewpoint == "nowhere"), "{err}");
+}

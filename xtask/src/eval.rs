@@ -38,6 +38,10 @@ pub struct EvalArgs {
     /// fixtures/weights/policy-<task>).
     #[arg(long, requires = "world")]
     pub weights: Option<PathBuf>,
+    /// View (and REVERIE object) features of the world, written by `cargo xtask features` (with --world; default:
+    /// the oracle-style semantic-histogram baseline, computed from the world's renderer).
+    #[arg(long, requires = "world")]
+    pub features: Option<PathBuf>,
     /// Print sali-eval's JSON object instead of the tables (with --world).
     #[arg(long, requires = "world")]
     pub json: bool,
@@ -69,6 +73,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
             task,
             memory: args.memory,
             weights: &weights,
+            features: args.features.as_ref().map(|f| root.join(f)).as_deref(),
             out: &root.join(&args.out),
             json: args.json,
         });

@@ -6,7 +6,10 @@ use std::sync::Arc;
 
 use anyhow::{Context, bail};
 use candle_core::Device;
-use sali_agent::{Agent, AgentConfig, HistogramConfig, SemanticHistogramFeatures, TaskKind, load_episodes};
+use sali_agent::{
+    Agent, AgentConfig, FeatureSource, FileFeatures, HistogramConfig, SemanticHistogramFeatures, TaskKind,
+    load_episodes,
+};
 use sali_env::observe::{ObservationSource, RenderSource};
 use sali_env::render::{PanoramaConfig, ViewConfig};
 use sali_env::stream::WorldData;
@@ -33,6 +36,8 @@ pub struct AgentRun<'a> {
     pub task: TaskKind,
     pub memory: Memory,
     pub weights: &'a Path,
+    /// A feature file of the world (`cargo xtask features`); `None`: the semantic-histogram baseline.
+    pub features: Option<&'a Path>,
     pub out: &'a Path,
     pub json: bool,
 }
@@ -78,12 +83,19 @@ pub fn run(a: &AgentRun<'_>) -> anyhow::Result<()> {
             .with_context(|| format!("parsing {}", bboxes_path.display()))?,
         ),
     };
-    // The oracle-style baseline features until the learned encoder's feature file lands.
-    let features = SemanticHistogramFeatures::new(
-        data.clone(),
-        bboxes,
-        HistogramConfig { dim: cfg.image_feat_size, ..HistogramConfig::default() },
-    )?;
+    let (features, features_label): (Box<dyn FeatureSource>, &str) = match a.features {
+        Some(path) => {
+            let file = sali_policy::features::FeatureFile::open(path)
+                .with_context(|| format!("opening the feature file {}", path.display()))?;
+            file.ensure_feature_size(cfg.image_feat_size)
+                .with_context(|| format!("{} does not fit {}", path.display(), cfg_path.display()))?;
+            (Box::new(FileFeatures::new(file, HistogramConfig::default().max_objects)), "view-encoder features")
+        }
+        None => {
+            let config = HistogramConfig { dim: cfg.image_feat_size, ..HistogramConfig::default() };
+            (Box::new(SemanticHistogramFeatures::new(data.clone(), bboxes, config)?), "histogram features")
+        }
+    };
     let connectivity = Connectivity::load_all(&a.world.join("connectivity"))?;
     let scans: Vec<String> = data.scans().map(str::to_owned).collect();
     let source: Arc<dyn ObservationSource> =
@@ -91,7 +103,7 @@ pub fn run(a: &AgentRun<'_>) -> anyhow::Result<()> {
     let agent = Agent {
         model: &model,
         tokenizer: &tokenizer,
-        features: &features,
+        features: features.as_ref(),
         connectivity: &connectivity,
         source: Some(source),
         config: AgentConfig::default(),
@@ -137,7 +149,7 @@ pub fn run(a: &AgentRun<'_>) -> anyhow::Result<()> {
     if a.json {
         println!("{json_text}");
     } else {
-        let label = format!("{} {} reality (histogram features)", a.task.name(), a.split);
+        let label = format!("{} {} reality ({features_label})", a.task.name(), a.split);
         println!("{}", results_table(&report, &label, Some(&subsets)));
         println!("wrote {} and its metrics to {}", sub_path.display(), a.out.display());
     }
