@@ -134,7 +134,7 @@ pub struct SemanticHistogramFeatures {
     config: HistogramConfig,
     /// `[raw, dim]` when projecting.
     projection: Option<Vec<f32>>,
-    cache: Mutex<HashMap<(String, String), Arc<ViewpointFeatures>>>,
+    cache: Cache,
 }
 
 impl SemanticHistogramFeatures {
@@ -158,7 +158,7 @@ impl SemanticHistogramFeatures {
                 })
                 .collect()
         });
-        Ok(Self { data, bboxes, config, projection, cache: Mutex::default() })
+        Ok(Self { data, bboxes, config, projection, cache: Cache::default() })
     }
 
     fn compute(&self, scan: &str, viewpoint: &str) -> Result<ViewpointFeatures> {
@@ -217,6 +217,29 @@ impl SemanticHistogramFeatures {
     }
 }
 
+/// Features computed (or decoded) once per (scan, viewpoint) and shared.
+#[derive(Debug, Default)]
+struct Cache(Mutex<HashMap<(String, String), Arc<ViewpointFeatures>>>);
+
+impl Cache {
+    fn get_or(
+        &self,
+        scan: &str,
+        viewpoint: &str,
+        compute: impl FnOnce() -> Result<ViewpointFeatures>,
+    ) -> Result<Arc<ViewpointFeatures>> {
+        let key = (scan.to_owned(), viewpoint.to_owned());
+        if let Some(hit) = self.0.lock().ok().and_then(|c| c.get(&key).cloned()) {
+            return Ok(hit);
+        }
+        let features = Arc::new(compute()?);
+        if let Ok(mut c) = self.0.lock() {
+            c.insert(key, features.clone());
+        }
+        Ok(features)
+    }
+}
+
 /// DUET's `obj_box_fts` of a `w × h` box in the 640 × 480 view.
 fn box_fts(w: f32, h: f32) -> [f32; 3] {
     [h / 480.0, w / 640.0, (h * w) / (480.0 * 640.0)]
@@ -229,13 +252,13 @@ fn box_fts(w: f32, h: f32) -> [f32; 3] {
 pub struct FileFeatures {
     file: FeatureFile,
     max_objects: usize,
-    cache: Mutex<HashMap<(String, String), Arc<ViewpointFeatures>>>,
+    cache: Cache,
 }
 
 impl FileFeatures {
     /// Serve `file`, keeping at most `max_objects` objects per viewpoint (DUET's `max_objects`: 20 for REVERIE).
     pub fn new(file: FeatureFile, max_objects: usize) -> Self {
-        Self { file, max_objects, cache: Mutex::default() }
+        Self { file, max_objects, cache: Cache::default() }
     }
 
     /// The underlying file.
@@ -279,15 +302,7 @@ impl FeatureSource for FileFeatures {
     }
 
     fn features(&self, scan: &str, viewpoint: &str) -> Result<Arc<ViewpointFeatures>> {
-        let key = (scan.to_owned(), viewpoint.to_owned());
-        if let Some(hit) = self.cache.lock().ok().and_then(|c| c.get(&key).cloned()) {
-            return Ok(hit);
-        }
-        let features = Arc::new(self.read(scan, viewpoint)?);
-        if let Ok(mut c) = self.cache.lock() {
-            c.insert(key, features.clone());
-        }
-        Ok(features)
+        self.cache.get_or(scan, viewpoint, || self.read(scan, viewpoint))
     }
 }
 
@@ -331,14 +346,6 @@ impl FeatureSource for SemanticHistogramFeatures {
     }
 
     fn features(&self, scan: &str, viewpoint: &str) -> Result<Arc<ViewpointFeatures>> {
-        let key = (scan.to_owned(), viewpoint.to_owned());
-        if let Some(hit) = self.cache.lock().ok().and_then(|c| c.get(&key).cloned()) {
-            return Ok(hit);
-        }
-        let features = Arc::new(self.compute(scan, viewpoint)?);
-        if let Ok(mut c) = self.cache.lock() {
-            c.insert(key, features.clone());
-        }
-        Ok(features)
+        self.cache.get_or(scan, viewpoint, || self.compute(scan, viewpoint))
     }
 }

@@ -221,26 +221,13 @@ impl FeatureWriter {
     }
 }
 
-/// Write `bytes` to a temporary sibling of `path`, sync it, and rename it over `path`.
-pub(crate) fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
-    use std::io::Write;
+/// Write `bytes` atomically (see [`crate::checkpoint::write_atomically`]), creating the directory.
+fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
     let io = |source| PolicyError::Io { path: path.to_path_buf(), source };
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    std::fs::create_dir_all(dir).map_err(io)?;
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    let written = std::fs::File::create(&tmp).and_then(|mut f| {
-        f.write_all(bytes)?;
-        f.sync_all()
-    });
-    if let Err(e) = written.and_then(|()| std::fs::rename(&tmp, path)) {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(io(e));
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(io)?;
     }
-    Ok(())
+    crate::checkpoint::write_atomically(path, |w| w.write_all(bytes)).map_err(io)
 }
 
 /// Byte range of one tensor inside the mapped file, with its shape.

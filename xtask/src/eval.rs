@@ -117,5 +117,5 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
 }
 
 fn write(path: &Path, text: &str) -> anyhow::Result<()> {
-    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+    crate::output::write(path, text.as_bytes())
 }

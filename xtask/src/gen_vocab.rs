@@ -2,8 +2,6 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
-
 /// Flags of `gen-vocab`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct GenVocabArgs {
@@ -15,12 +13,7 @@ pub struct GenVocabArgs {
 /// Write the vocabulary (to a temporary file renamed over the old one, so a failure leaves it intact).
 pub fn run(args: &GenVocabArgs) -> anyhow::Result<()> {
     let text = sali_env::language::vocab_txt();
-    let mut tmp = args.out.clone().into_os_string();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
-    std::fs::write(&tmp, &text).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, &args.out)
-        .with_context(|| format!("renaming {} to {}", tmp.display(), args.out.display()))?;
+    crate::output::write(&args.out, text.as_bytes())?;
     println!(
         "{}: {} tokens, {} grammar words",
         args.out.display(),

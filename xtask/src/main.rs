@@ -11,6 +11,7 @@ mod features;
 mod fuzz;
 mod gen_vocab;
 mod gen_world;
+mod output;
 mod reproject;
 mod train;
 mod world_stats;
