@@ -53,7 +53,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         (v[0], v[v.len() / 2])
     };
     let (min, median) = stats(&mut total);
-    println!("whole evaluation (phases in parallel where they can): min {min:.2} ms, median {median:.2} ms, {runs} runs");
+    println!(
+        "whole evaluation (phases in parallel where they can): min {min:.2} ms, median {median:.2} ms, {runs} runs"
+    );
     for (name, v) in ["annotations", "connectivity", "submission", "scoring"].iter().zip(&mut phases) {
         let (min, median) = stats(v);
         println!("  {name:<13} min {min:.2} ms, median {median:.2} ms");

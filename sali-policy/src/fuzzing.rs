@@ -26,3 +26,29 @@ pub fn tiny_model_tensors() -> Result<std::collections::HashMap<String, candle_c
     SaliPolicy::load(weights.root(), &Config::tiny(), SaliConfig::default())?;
     Ok(weights.loaded_tensors())
 }
+
+/// Open a feature file and read every row it lists (views, histograms, objects with DUET's `loc_fts`); the first
+/// error.
+pub fn read_feature_file(path: &Path) -> Result<()> {
+    let file = crate::features::FeatureFile::open(path)?;
+    for (scan, viewpoint) in file.viewpoints().to_vec() {
+        file.view_features(&scan, &viewpoint)?;
+        file.view_semantics(&scan, &viewpoint)?;
+        file.object_features(&scan, &viewpoint)?.loc_fts(0.0, 0.0, &Device::Cpu)?;
+    }
+    Ok(())
+}
+
+/// A seed of [`read_feature_file`]: two viewpoints of `D = 4`, histograms of 3 classes, two objects.
+pub fn tiny_feature_file(path: &Path) -> Result<()> {
+    let mut writer = crate::features::FeatureWriter::new(4, 3);
+    let object = |k: usize| crate::features::ObjectRecord {
+        id: format!("{k}"),
+        feature: vec![0.5 * k as f32; 4],
+        direction: [0.1 * k as f32, 0.0],
+        size: [32.0, 24.0],
+    };
+    writer.push("scan", "vp0", &[0.25; 144], &[1.0 / 3.0; 108], &[object(1), object(2)])?;
+    writer.push("scan", "vp1", &[0.5; 144], &[1.0 / 3.0; 108], &[])?;
+    writer.write(path)
+}

@@ -147,3 +147,15 @@ fn writer_refuses_bad_rows_and_writes_atomically() {
     assert_eq!(names.len(), 1, "no temporary file is left: {names:?}");
     assert_eq!(FeatureFile::open(&path).unwrap().viewpoints(), &[("s".to_string(), "v".to_string())]);
 }
+
+#[test]
+fn the_fuzz_seed_feature_file_reads_back_whole() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("seed.safetensors");
+    sali_policy::fuzzing::tiny_feature_file(&path).expect("seed written");
+    sali_policy::fuzzing::read_feature_file(&path).expect("seed reads");
+    // A truncated copy is an error, not a panic.
+    let bytes = std::fs::read(&path).expect("read");
+    std::fs::write(&path, &bytes[..bytes.len() / 2]).expect("write");
+    assert!(sali_policy::fuzzing::read_feature_file(&path).is_err());
+}

@@ -49,6 +49,7 @@ const TARGETS: &[Target] = &[
     Target { name: "house", max_len: 32_768, reads: "house JSON (world houses/<scan>.json)" },
     Target { name: "world_records", max_len: 65_536, reads: "full connectivity records (world reader)" },
     Target { name: "weights", max_len: 1 << 20, reads: "safetensors via Weights + each model's load" },
+    Target { name: "features", max_len: 16_384, reads: "per-world feature files (FeatureFile, every lookup)" },
     Target { name: "checkpoint", max_len: 16_384, reads: ".pt checkpoint (zip + pickle)" },
     Target { name: "png", max_len: 16_384, reads: "panorama PNGs (sali-projector RGB, depth, semantics)" },
     Target { name: "panorama", max_len: 16_384, reads: "panorama PNGs (sali-env disk source)" },
@@ -194,6 +195,7 @@ fn seed(target: &str, root: &Path, corpus: &Path) -> anyhow::Result<()> {
             }
             std::fs::remove_dir_all(&tmp).ok();
         }
+        "features" => sali_policy::fuzzing::tiny_feature_file(&corpus.join("seed-tiny"))?,
         "checkpoint" => {}
         other => bail!("no seeds for {other}"),
     }
