@@ -59,9 +59,20 @@ impl Data {
     }
 }
 
+/// The largest difference measured against the peers' outputs when this file was last updated: every value is
+/// reproduced bit for bit. The assertion below is the peers' tolerance; this snapshot makes a fall from exact to
+/// merely within tolerance visible (raise it deliberately, with the reason, if a change makes that expected).
+const MEASURED_MAX_DIFF: f64 = 0.0;
+
 #[track_caller]
 fn close(what: &str, ours: f64, theirs: f64, tol: f64) {
-    assert!((ours - theirs).abs() <= tol, "{what}: ours {ours:.17} vs reference {theirs:.17} (tolerance {tol:e})");
+    let diff = (ours - theirs).abs();
+    assert!(diff <= tol, "{what}: ours {ours:.17} vs reference {theirs:.17} (tolerance {tol:e})");
+    assert!(
+        diff <= MEASURED_MAX_DIFF,
+        "{what}: ours {ours:.17} vs reference {theirs:.17}: within the tolerance {tol:e}, but no longer bit for bit \
+         (snapshot {MEASURED_MAX_DIFF:e})"
+    );
 }
 
 fn column(items: &[ItemScore], f: impl Fn(&ItemScore) -> f64) -> Vec<f64> {
