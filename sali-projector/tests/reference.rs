@@ -167,6 +167,23 @@ fn reference_cases() -> TestResult {
             assert_eq!(g.semantic()[i], 5, "{name}: class carried");
         }
     }
+    // Snapshots of the measured maxima (the assertions above keep the reference's tolerances): a change that moves
+    // a value further from Pathdreamer's, though still within tolerance, shows here. The scalar path is exact to
+    // an f64 rounding; the bulk path carries depth as f32 (Pathdreamer's precision).
+    let snapshots = [
+        ("points", worst.point_m, 8.9e-16),
+        ("u*/v*", worst.pixel_cont, 0.0),
+        ("angles", worst.angle_deg, 0.0),
+        ("range", worst.range_m, 0.0),
+        ("bulk points", worst.bulk_point_m, 1.9e-7),
+        ("bulk depth", worst.bulk_range_m, 3.1e-7),
+    ];
+    for (what, measured, snapshot) in snapshots {
+        assert!(
+            measured <= snapshot,
+            "{what}: max |Δ| {measured:e} is above its snapshot {snapshot:e} (within tolerance)"
+        );
+    }
     eprintln!(
         "reference_cases: {} cases from {}; max |Δ|: points {:.2e} m, u*/v* {:.2e} px, angles {:.2e}°, \
          range {:.2e} m; bulk f32-depth path: points {:.2e} m, depth {:.2e} m",
