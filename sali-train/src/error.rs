@@ -12,6 +12,12 @@ pub enum TrainError {
     /// A model could not be built, loaded or run.
     #[error(transparent)]
     Policy(#[from] sali_policy::PolicyError),
+    /// An imagination model could not be built or run, or its data was malformed.
+    #[error(transparent)]
+    Imagine(#[from] sali_imagine::ImagineError),
+    /// Guidance could not be splatted.
+    #[error(transparent)]
+    Projector(#[from] sali_projector::ProjectorError),
     /// A tensor operation failed inside candle.
     #[error(transparent)]
     Candle(#[from] candle_core::Error),

@@ -15,12 +15,20 @@
 mod checkpoint;
 mod error;
 mod features;
+mod imagine_data;
+mod imagine_training;
 mod view_data;
 mod view_training;
 
 pub use checkpoint::{Manifest, Provenance, load_manifest, save_tensors};
 pub use error::{Result, TrainError};
 pub use features::{FeatureConfig, FeatureStats, extract_features, read_bboxes};
+pub use imagine_data::{
+    StructureBatch, StructureBatches, StructureDataConfig, StructurePair, pano_frame, splat_history, target_structure,
+};
+pub use imagine_training::{
+    ImagineReport, ImagineStep, InpaintTrainConfig, RoomTrainConfig, Schedule, train_inpaint, train_room_type,
+};
 pub use view_data::{ViewBatch, ViewBatches, ViewDataConfig, WorldViews};
 pub use view_training::{
     CHECKPOINT_FILE, LOG_FILE, MANIFEST_FILE, StepRecord, TrainReport, ViewTrainConfig, train_view_encoder,

@@ -1,0 +1,173 @@
+//! The imagination-model pipeline on the committed fixture world: pairs whose target is the panorama at the
+//! sampled viewpoint and whose guidance agrees with it, seeded batches, toy inpaint and room-type runs whose
+//! losses fall and repeat under the same seed, checkpoints that load, typed errors for bad configs.
+
+use std::path::{Path, PathBuf};
+
+use candle_core::Device;
+use sali_env::render::PanoramaConfig;
+use sali_env::stream::{ImaginationConfig, ImaginationSamples, PathSource};
+use sali_env::world::Split;
+use sali_imagine::{Inpainter, safetensors_vb, tensors_vb};
+use sali_train::{
+    CHECKPOINT_FILE, InpaintTrainConfig, LOG_FILE, MANIFEST_FILE, Provenance, RoomTrainConfig, StructureBatches,
+    StructureDataConfig, TrainError, WorldViews, load_manifest, splat_history, train_inpaint, train_room_type,
+};
+
+fn world_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/world")
+}
+
+fn world() -> WorldViews {
+    WorldViews::open(&world_dir()).expect("the committed fixture world")
+}
+
+fn provenance() -> Provenance {
+    Provenance { command: "test".into(), commit: "none".into(), world: world_dir() }
+}
+
+fn flat(t: &candle_core::Tensor) -> Vec<f32> {
+    t.flatten_all().unwrap().to_dtype(candle_core::DType::F32).unwrap().to_vec1().unwrap()
+}
+
+#[test]
+fn a_pair_targets_the_rendered_panorama_and_its_guidance_agrees_with_it() {
+    let world = world();
+    let cfg = StructureDataConfig { height: 32, ..StructureDataConfig::default() };
+    let batches = StructureBatches::new(&world, Split::Train, cfg, 5).unwrap();
+    let mut errors = Vec::new();
+    for i in 0..4 {
+        let pair = batches.pair(i, None).unwrap();
+        let rendered = world.data().panorama(&pair.scan, &pair.viewpoint, &PanoramaConfig { height: 32 }).unwrap();
+        assert_eq!(pair.target.depth_m, rendered.depth, "pair {i}: target depth is the renderer's");
+        assert_eq!(pair.target.semantics, rendered.semantic);
+        assert_eq!(pair.room, world.room_type(&pair.scan, &pair.viewpoint).unwrap());
+        assert!(pair.coverage > 0.05 && pair.coverage < 1.0, "pair {i}: coverage {}", pair.coverage);
+        // Where the history reaches the target pose, the splatted depth is mostly the rendered one (same world
+        // frame and panorama convention); surfaces the history never saw let farther points through, so the
+        // check is on the median.
+        errors.extend(
+            (0..rendered.depth.len())
+                .filter(|&p| pair.input.valid[p] && rendered.depth[p] > 0.0)
+                .map(|p| (pair.input.depth_m[p] - rendered.depth[p]).abs() / rendered.depth[p]),
+        );
+    }
+    errors.sort_by(f32::total_cmp);
+    assert!(errors.len() > 1000, "{} guided pixels", errors.len());
+    let median = errors[errors.len() / 2];
+    assert!(median < 0.1, "median relative depth error {median}");
+
+    // A frame splatted into its own pose is itself.
+    let icfg = ImaginationConfig {
+        history: 1,
+        panorama: PanoramaConfig { height: 32 },
+        samples_per_epoch: 1,
+        source: PathSource::R2r,
+        max_neighbours: Some(1),
+    };
+    let sample = ImaginationSamples::new(world.data(), Split::Train, icfg, 1).unwrap().sample(0).unwrap();
+    let current = &sample.history[0];
+    let own = splat_history(&sample.history, current, 32).unwrap();
+    let hit: Vec<usize> =
+        (0..own.valid.len()).filter(|&p| current.frame.semantic[p] != 0 && current.frame.depth[p] > 0.0).collect();
+    assert!(hit.iter().all(|&p| own.valid[p] && (own.depth_m[p] - current.frame.depth[p]).abs() < 1e-3));
+    assert!(hit.iter().all(|&p| own.semantics[p] == current.frame.semantic[p]));
+}
+
+#[test]
+fn batches_repeat_by_seed_and_augmentation_rolls_input_and_target_together() {
+    let world = world();
+    let cfg = InpaintTrainConfig::tiny(1, 3);
+    let make = |seed| StructureBatches::new(&world, Split::Train, cfg.data.clone(), seed).unwrap();
+    let a = make(3).batch(1, &cfg.model, &Device::Cpu).unwrap();
+    assert_eq!(a.input.dims(), &[2, 42 + 3, 16, 32]);
+    assert_eq!(a.target_one_hot.dims(), &[2, 42, 16, 32]);
+    let again = make(3).batch(1, &cfg.model, &Device::Cpu).unwrap();
+    assert_eq!(flat(&a.input), flat(&again.input));
+    assert_eq!(flat(&a.target_depth), flat(&again.target_depth));
+    let other = make(4).batch(1, &cfg.model, &Device::Cpu).unwrap();
+    assert_ne!(flat(&a.input), flat(&other.input), "another seed draws other pairs");
+
+    // The augmented target is the plain target rolled by some shift; augmentation only removes guidance.
+    let batches = make(3);
+    let plain = batches.pair(7, None).unwrap();
+    let aug = batches.pair(7, Some(99)).unwrap();
+    let shift = (0..32).find(|&s| plain.target.roll_columns(s) == aug.target).expect("a roll of the target");
+    let rolled = plain.input.roll_columns(shift);
+    assert!(aug.input.valid.iter().zip(&rolled.valid).all(|(&a, &p)| !a || p));
+    assert!(aug.input.valid.iter().filter(|&&v| v).count() <= rolled.valid.iter().filter(|&&v| v).count());
+}
+
+#[test]
+fn toy_inpaint_training_lowers_the_loss_repeats_by_seed_and_writes_a_loadable_checkpoint() {
+    let world = world();
+    let cfg = InpaintTrainConfig::tiny(16, 11);
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("inpaint");
+    let report = train_inpaint(&world, &cfg, &provenance(), Some(&out), false).unwrap();
+    let losses: Vec<f32> = report.steps.iter().map(|s| s.loss).collect();
+    assert_eq!(losses.len(), 16);
+    let head: f32 = losses[..4].iter().sum::<f32>() / 4.0;
+    let tail: f32 = losses[losses.len() - 4..].iter().sum::<f32>() / 4.0;
+    assert!(tail < 0.7 * head, "training loss {head} -> {tail}: {losses:?}");
+    let (v0, v1) = (report.validation[0].1, report.validation.last().unwrap().1);
+    assert!(v1 < 0.7 * v0, "validation loss {v0} -> {v1}");
+    assert!(report.best_metrics["sem_acc"] > 0.2, "{:?}", report.best_metrics);
+
+    let again = train_inpaint(&world, &cfg, &provenance(), None, false).unwrap();
+    assert_eq!(losses, again.steps.iter().map(|s| s.loss).collect::<Vec<_>>(), "same seed, same losses");
+    let other = train_inpaint(&world, &InpaintTrainConfig::tiny(16, 12), &provenance(), None, false).unwrap();
+    assert_ne!(losses, other.steps.iter().map(|s| s.loss).collect::<Vec<_>>());
+
+    // The checkpoint holds the best weights under the model's keys.
+    let manifest = load_manifest(&out.join(MANIFEST_FILE)).unwrap();
+    assert_eq!(manifest.model, "inpaint");
+    assert_eq!(manifest.metrics["best_val_loss"], f64::from(report.best.1));
+    let log = std::fs::read_to_string(out.join(LOG_FILE)).unwrap();
+    assert_eq!(log.lines().filter(|l| l.contains("\"train\"")).count(), 16);
+    let dev = Device::Cpu;
+    let loaded = Inpainter::load(safetensors_vb(&out.join(CHECKPOINT_FILE), &dev).unwrap(), &cfg.model).unwrap();
+    let best = Inpainter::load(tensors_vb(report.best_weights.clone(), &dev), &cfg.model).unwrap();
+    let val = StructureBatches::new(&world, Split::ValUnseen, cfg.data.clone(), 0).unwrap();
+    let x = val.batch(0, &cfg.model, &dev).unwrap().input;
+    assert_eq!(flat(&loaded.forward(&x).unwrap().logits), flat(&best.forward(&x).unwrap().logits));
+}
+
+#[test]
+fn toy_room_type_training_lowers_the_loss() {
+    let world = world();
+    let cfg = RoomTrainConfig::tiny(40, 5);
+    let report = train_room_type(&world, &cfg, &provenance(), None, false).unwrap();
+    let losses: Vec<f32> = report.steps.iter().map(|s| s.loss).collect();
+    assert!(losses.len() >= 36, "most batches hold a labelled target: {}", losses.len());
+    let head: f32 = losses[..8].iter().sum::<f32>() / 8.0;
+    let tail: f32 = losses[losses.len() - 8..].iter().sum::<f32>() / 8.0;
+    assert!(tail < 0.8 * head, "training loss {head} -> {tail}: {losses:?}");
+    assert!(report.best_metrics["labelled"] > 0.0);
+}
+
+#[test]
+fn bad_configs_are_typed_errors() {
+    let world = world();
+    let zero_history = StructureDataConfig { history: 0, ..StructureDataConfig::default() };
+    let err = StructureBatches::new(&world, Split::Train, zero_history, 0).unwrap_err();
+    assert!(matches!(err, TrainError::Config(ref m) if m.contains("history")), "{err}");
+    let zero_height = StructureDataConfig { height: 0, ..StructureDataConfig::default() };
+    assert!(matches!(StructureBatches::new(&world, Split::Train, zero_height, 0), Err(TrainError::Config(_))));
+
+    let mut cfg = InpaintTrainConfig::tiny(2, 0);
+    cfg.model.height = 32;
+    let err = train_inpaint(&world, &cfg, &provenance(), None, false).unwrap_err();
+    assert!(matches!(err, TrainError::Config(ref m) if m.contains("height")), "{err}");
+    let mut cfg = InpaintTrainConfig::tiny(2, 0);
+    cfg.model.classes = 6;
+    assert!(matches!(train_inpaint(&world, &cfg, &provenance(), None, false), Err(TrainError::Config(_))));
+    let mut cfg = InpaintTrainConfig::tiny(2, 0);
+    cfg.model.height = 18;
+    cfg.data.height = 18;
+    let err = train_inpaint(&world, &cfg, &provenance(), None, false).unwrap_err();
+    assert!(matches!(err, TrainError::Imagine(_)), "an unhalvable height is the model's config error: {err}");
+    let mut cfg = RoomTrainConfig::tiny(2, 0);
+    cfg.model.rooms = 3;
+    assert!(matches!(train_room_type(&world, &cfg, &provenance(), None, false), Err(TrainError::Config(_))));
+}
