@@ -261,3 +261,162 @@ pub fn target_structure(frame: &Frame) -> Result<Structure> {
     }
     Ok(Structure::ground_truth(frame.height, frame.semantic.clone(), frame.depth.clone())?)
 }
+
+/// How waypoint-model samples are drawn.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WaypointDataConfig {
+    /// Panorama height H (width 2H).
+    pub height: usize,
+    /// Viewpoints per training batch (CWP: 8).
+    pub batch: usize,
+}
+
+impl Default for WaypointDataConfig {
+    fn default() -> Self {
+        Self { height: 64, batch: 8 }
+    }
+}
+
+/// One waypoint sample: the RGB-D panorama at a viewpoint and CWP's target heatmap of its graph neighbours.
+#[derive(Debug, Clone)]
+pub struct WaypointSample {
+    /// Scan id.
+    pub scan: String,
+    /// Viewpoint id.
+    pub viewpoint: String,
+    /// The navigable neighbours as (heading clockwise from +y = the world-aligned panorama's heading, radians;
+    /// horizontal distance, metres).
+    pub waypoints: Vec<(f64, f64)>,
+    /// RGB in [0, 1] ⊕ depth / 10 m, [4 · H · 2H] planar.
+    pub rgbd: Vec<f32>,
+    /// CWP's target [120 × 12] (`sali_imagine::gt_heatmap`, no obstacle map).
+    pub target: Vec<f32>,
+}
+
+/// A batch of waypoint samples as tensors.
+#[derive(Debug, Clone)]
+pub struct WaypointBatch {
+    /// The samples.
+    pub samples: Vec<WaypointSample>,
+    /// [B, 4, H, 2H].
+    pub rgbd: Tensor,
+    /// [B, 120, 12].
+    pub target: Tensor,
+}
+
+/// A seeded source of waypoint samples over one split's houses: batch `s` is a pure function of (seed, s).
+#[derive(Debug)]
+pub struct WaypointBatches<'a> {
+    world: &'a WorldViews,
+    /// Viewpoints with at least one neighbour, scans sorted, graph order.
+    viewpoints: Vec<(String, u32)>,
+    cfg: WaypointDataConfig,
+    seed: u64,
+}
+
+impl<'a> WaypointBatches<'a> {
+    /// Samples from every viewpoint (with a neighbour) of the houses of `split`.
+    pub fn new(world: &'a WorldViews, split: Split, cfg: WaypointDataConfig, seed: u64) -> Result<Self> {
+        if cfg.batch == 0 {
+            return Err(TrainError::Config("waypoint data: batch must be positive".into()));
+        }
+        PanoSize::new(cfg.height)
+            .map_err(|e| TrainError::Config(format!("waypoint data: height {}: {e}", cfg.height)))?;
+        let mut viewpoints = Vec::new();
+        for scan in world.data().split_scans(split) {
+            let graph = world.data().scan(scan)?.graph();
+            viewpoints.extend(
+                (0..graph.len() as u32).filter(|&n| !graph.neighbors(n).is_empty()).map(|n| (scan.to_owned(), n)),
+            );
+        }
+        if viewpoints.is_empty() {
+            return Err(TrainError::Config(format!(
+                "waypoint data: split {} has no connected viewpoint",
+                split.name()
+            )));
+        }
+        Ok(Self { world, viewpoints, cfg, seed })
+    }
+
+    /// Viewpoints available.
+    pub fn len(&self) -> usize {
+        self.viewpoints.len()
+    }
+
+    /// Whether there are none (never true for a constructed source).
+    pub fn is_empty(&self) -> bool {
+        self.viewpoints.is_empty()
+    }
+
+    /// The sample at viewpoint `index` (in [`Self::len`]).
+    pub fn sample(&self, index: usize) -> Result<WaypointSample> {
+        let (scan, node) = self
+            .viewpoints
+            .get(index)
+            .ok_or_else(|| TrainError::Config(format!("waypoint sample {index} of {}", self.viewpoints.len())))?;
+        let graph = self.world.data().scan(scan)?.graph();
+        let here = graph.position(*node);
+        let waypoints: Vec<(f64, f64)> = graph
+            .neighbors(*node)
+            .iter()
+            .map(|&(n, _)| {
+                let there = graph.position(n);
+                let distance = (there[0] - here[0]).hypot(there[1] - here[1]);
+                (sali_env::episodes::heading_between(here, there), distance)
+            })
+            .collect();
+        let viewpoint = graph.id(*node).to_owned();
+        let frame = self.world.data().panorama(scan, &viewpoint, &PanoramaConfig { height: self.cfg.height })?;
+        let target = sali_imagine::gt_heatmap(&waypoints, None, sali_imagine::OutOfRange::Column10)?.target;
+        Ok(WaypointSample { scan: scan.clone(), viewpoint, waypoints, rgbd: rgbd_planar(&frame), target })
+    }
+
+    /// Training batch `step`: `batch` viewpoints drawn uniformly (with replacement) from a ChaCha8 stream seeded
+    /// by (seed, step).
+    pub fn batch(&self, step: u64, device: &Device) -> Result<WaypointBatch> {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(mix(self.seed, step, 0x7761_7970));
+        let picks: Vec<usize> = (0..self.cfg.batch).map(|_| rng.random_range(0..self.viewpoints.len())).collect();
+        let samples = picks.into_par_iter().map(|i| self.sample(i)).collect::<Result<Vec<_>>>()?;
+        waypoint_batch(samples, self.cfg.height, device)
+    }
+
+    /// A fixed validation set: `n` viewpoints spread evenly over the split (all of them when fewer), in batches
+    /// of at most `batch_size`.
+    pub fn fixed_set(&self, n: usize, batch_size: usize, device: &Device) -> Result<Vec<WaypointBatch>> {
+        let len = self.viewpoints.len();
+        let picks: Vec<usize> = if n >= len { (0..len).collect() } else { (0..n).map(|i| i * len / n).collect() };
+        let samples = picks.into_par_iter().map(|i| self.sample(i)).collect::<Result<Vec<_>>>()?;
+        let mut out = Vec::new();
+        let mut rest = samples.into_iter().peekable();
+        while rest.peek().is_some() {
+            let chunk: Vec<WaypointSample> = rest.by_ref().take(batch_size.max(1)).collect();
+            out.push(waypoint_batch(chunk, self.cfg.height, device)?);
+        }
+        Ok(out)
+    }
+}
+
+fn waypoint_batch(samples: Vec<WaypointSample>, height: usize, device: &Device) -> Result<WaypointBatch> {
+    let b = samples.len();
+    let rgbd: Vec<f32> = samples.iter().flat_map(|s| s.rgbd.iter().copied()).collect();
+    let target: Vec<f32> = samples.iter().flat_map(|s| s.target.iter().copied()).collect();
+    Ok(WaypointBatch {
+        rgbd: Tensor::from_vec(rgbd, (b, 4, height, 2 * height), device)?,
+        target: Tensor::from_vec(target, (b, sali_imagine::ANGLE_BINS, sali_imagine::DIST_BINS), device)?,
+        samples,
+    })
+}
+
+/// RGB / 255 ⊕ depth / 10 m (clamped to [0, 1]) of a panorama, planar [4 · H · W]: the waypoint model's input.
+pub fn rgbd_planar(frame: &Frame) -> Vec<f32> {
+    let n = frame.height * frame.width;
+    let mut data = vec![0f32; 4 * n];
+    for i in 0..n {
+        for c in 0..3 {
+            data[c * n + i] = f32::from(frame.rgb[3 * i + c]) / 255.0;
+        }
+        data[3 * n + i] = (frame.depth[i] / sali_imagine::DEPTH_SCALE_M).clamp(0.0, 1.0);
+    }
+    data
+}

@@ -12,14 +12,17 @@ use sali_env::priors::RoomType;
 use sali_env::semantics::NUM_CLASSES;
 use sali_env::world::Split;
 use sali_imagine::{
-    AugmentConfig, DEPTH_SCALE_M, InpaintConfig, Inpainter, RoomConfig, RoomTypeModel, inpaint_loss, parameter_count,
-    room_loss, trainable_vb,
+    ANGLE_BINS, AugmentConfig, DEPTH_SCALE_M, DIST_BINS, InpaintConfig, Inpainter, NmsConfig, RoomConfig,
+    RoomTypeModel, WaypointConfig, WaypointModel, heatmap_to_waypoints, inpaint_loss, parameter_count, room_loss,
+    trainable_vb, waypoint_loss,
 };
 use serde::{Deserialize, Serialize};
 
 use crate::checkpoint::{Manifest, Provenance, save_tensors};
 use crate::error::{Result, TrainError, io_err};
-use crate::imagine_data::{StructureBatch, StructureBatches, StructureDataConfig};
+use crate::imagine_data::{
+    StructureBatch, StructureBatches, StructureDataConfig, WaypointBatch, WaypointBatches, WaypointDataConfig,
+};
 use crate::view_data::WorldViews;
 use crate::view_training::{CHECKPOINT_FILE, LOG_FILE, Log, MANIFEST_FILE, progress_bar};
 
@@ -524,5 +527,144 @@ pub fn train_room_type(
             Ok(Some((loss.clone(), vec![("room", loss)])))
         },
         || evaluate_room(&model, &val_set),
+    )
+}
+
+/// Everything a waypoint-model run depends on (written into the manifest).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WaypointTrainConfig {
+    /// Model sizes (`model.height` = `data.height`).
+    pub model: WaypointConfig,
+    /// Viewpoints per batch and panorama size.
+    pub data: WaypointDataConfig,
+    /// Optimiser and schedule. Gradients are zeroed every step (TRAINING_SPEC §6 option (b)), so the learning
+    /// rate is far above CWP's 1e-6.
+    pub schedule: Schedule,
+    /// Validate every this many steps, and at the last.
+    pub eval_every: usize,
+    /// Validation viewpoints from the val_unseen houses.
+    pub val_viewpoints: usize,
+    /// NMS of the validation metrics (CWP's).
+    pub nms: NmsConfig,
+    /// Seed of initial weights and batches.
+    pub seed: u64,
+}
+
+impl Default for WaypointTrainConfig {
+    fn default() -> Self {
+        let data = WaypointDataConfig::default();
+        let model = WaypointConfig { height: data.height, ..WaypointConfig::default() };
+        Self {
+            model,
+            data,
+            schedule: Schedule::default(),
+            eval_every: 50,
+            val_viewpoints: 32,
+            nms: NmsConfig::default(),
+            seed: 0,
+        }
+    }
+}
+
+impl WaypointTrainConfig {
+    /// A toy run for tests.
+    pub fn tiny(steps: usize, seed: u64) -> Self {
+        let data = WaypointDataConfig { height: 16, batch: 4 };
+        let schedule = Schedule { steps, lr: 1e-2, warmup_steps: 0, final_lr_fraction: 0.5, ..Schedule::default() };
+        Self {
+            model: WaypointConfig::tiny(),
+            data,
+            schedule,
+            eval_every: steps.max(1),
+            val_viewpoints: 8,
+            seed,
+            ..Self::default()
+        }
+    }
+
+    fn validate(&self) -> Result<()> {
+        self.schedule.validate(self.eval_every, self.val_viewpoints)?;
+        if self.model.height != self.data.height {
+            return Err(TrainError::Config(format!(
+                "waypoint model height {} differs from the data height {}",
+                self.model.height, self.data.height
+            )));
+        }
+        Ok(())
+    }
+}
+
+fn evaluate_waypoints(
+    model: &WaypointModel,
+    batches: &[WaypointBatch],
+    nms: &NmsConfig,
+) -> Result<(f32, BTreeMap<String, f64>)> {
+    let (mut total, mut n) = (0.0f64, 0usize);
+    let (mut count_diff, mut chamfer, mut hausdorff, mut scored) = (0.0f64, 0.0f64, 0.0f64, 0usize);
+    for b in batches {
+        let logits = model.forward(&b.rgbd)?;
+        total += f64::from(waypoint_loss(&logits, &b.target)?.to_scalar::<f32>()?) * b.samples.len() as f64;
+        n += b.samples.len();
+        let flat: Vec<f32> = logits.flatten_all()?.to_vec1()?;
+        let cells = ANGLE_BINS * DIST_BINS;
+        for (i, s) in b.samples.iter().enumerate() {
+            let pred: Vec<(f64, f64)> = heatmap_to_waypoints(&flat[i * cells..(i + 1) * cells], nms)?
+                .iter()
+                .map(|w| (w.heading_rad, w.distance_m))
+                .collect();
+            if pred.is_empty() {
+                continue;
+            }
+            let sc = sali_imagine::quality::waypoint_scores(&pred, &s.waypoints)?;
+            count_diff += sc.count_diff;
+            chamfer += sc.chamfer_m;
+            hausdorff += sc.hausdorff_m;
+            scored += 1;
+        }
+    }
+    let m = scored.max(1) as f64;
+    let metrics = BTreeMap::from([
+        ("count_diff".to_owned(), count_diff / m),
+        ("chamfer_m".to_owned(), chamfer / m),
+        ("hausdorff_m".to_owned(), hausdorff / m),
+        ("scored".to_owned(), scored as f64),
+    ]);
+    Ok(((total / n.max(1) as f64) as f32, metrics))
+}
+
+/// Train the waypoint model on the RGB-D panoramas of the training houses' viewpoints against CWP's target
+/// heatmaps of their graph neighbours (raw-logit MSE), validating on val_unseen (loss, and CWP's count
+/// difference, Chamfer and Hausdorff distances after NMS). Outputs as [`train_inpaint`]'s. The best checkpoint
+/// is chosen by the validation loss, not by CWP's `avg_wayscore`.
+pub fn train_waypoint(
+    world: &WorldViews,
+    cfg: &WaypointTrainConfig,
+    provenance: &Provenance,
+    out: Option<&Path>,
+    progress: bool,
+) -> Result<ImagineReport> {
+    cfg.validate()?;
+    let device = Device::Cpu;
+    let train = WaypointBatches::new(world, Split::Train, cfg.data.clone(), cfg.seed)?;
+    let val = WaypointBatches::new(world, Split::ValUnseen, cfg.data.clone(), cfg.seed)?;
+    let val_set = val.fixed_set(cfg.val_viewpoints, 8, &device)?;
+    let varmap = VarMap::new();
+    let model = WaypointModel::load(trainable_vb(&varmap, cfg.seed, &device), &cfg.model)?;
+    fit(
+        "waypoint",
+        &varmap,
+        &cfg.schedule,
+        cfg.eval_every,
+        cfg.seed,
+        config_json(cfg, out)?,
+        provenance,
+        out,
+        progress,
+        |s| {
+            let b = train.batch(s as u64, &device)?;
+            let loss = waypoint_loss(&model.forward(&b.rgbd)?, &b.target)?;
+            Ok(Some((loss.clone(), vec![("heatmap_mse", loss)])))
+        },
+        || evaluate_waypoints(&model, &val_set, &cfg.nms),
     )
 }

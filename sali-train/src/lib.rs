@@ -24,10 +24,12 @@ pub use checkpoint::{Manifest, Provenance, load_manifest, save_tensors};
 pub use error::{Result, TrainError};
 pub use features::{FeatureConfig, FeatureStats, extract_features, read_bboxes};
 pub use imagine_data::{
-    StructureBatch, StructureBatches, StructureDataConfig, StructurePair, pano_frame, splat_history, target_structure,
+    StructureBatch, StructureBatches, StructureDataConfig, StructurePair, WaypointBatch, WaypointBatches,
+    WaypointDataConfig, WaypointSample, pano_frame, rgbd_planar, splat_history, target_structure,
 };
 pub use imagine_training::{
-    ImagineReport, ImagineStep, InpaintTrainConfig, RoomTrainConfig, Schedule, train_inpaint, train_room_type,
+    ImagineReport, ImagineStep, InpaintTrainConfig, RoomTrainConfig, Schedule, WaypointTrainConfig, train_inpaint,
+    train_room_type, train_waypoint,
 };
 pub use view_data::{ViewBatch, ViewBatches, ViewDataConfig, WorldViews};
 pub use view_training::{

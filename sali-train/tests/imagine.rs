@@ -11,7 +11,8 @@ use sali_env::world::Split;
 use sali_imagine::{Inpainter, safetensors_vb, tensors_vb};
 use sali_train::{
     CHECKPOINT_FILE, InpaintTrainConfig, LOG_FILE, MANIFEST_FILE, Provenance, RoomTrainConfig, StructureBatches,
-    StructureDataConfig, TrainError, WorldViews, load_manifest, splat_history, train_inpaint, train_room_type,
+    StructureDataConfig, TrainError, WaypointBatches, WaypointDataConfig, WaypointTrainConfig, WorldViews,
+    load_manifest, splat_history, train_inpaint, train_room_type, train_waypoint,
 };
 
 fn world_dir() -> PathBuf {
@@ -170,4 +171,41 @@ fn bad_configs_are_typed_errors() {
     let mut cfg = RoomTrainConfig::tiny(2, 0);
     cfg.model.rooms = 3;
     assert!(matches!(train_room_type(&world, &cfg, &provenance(), None, false), Err(TrainError::Config(_))));
+}
+
+#[test]
+fn waypoint_targets_peak_at_the_graph_neighbours_and_toy_training_lowers_the_loss() {
+    let world = world();
+    let batches = WaypointBatches::new(&world, Split::Train, WaypointDataConfig { height: 16, batch: 4 }, 2).unwrap();
+    let s = batches.sample(3).unwrap();
+    let graph = world.data().scan(&s.scan).unwrap().graph();
+    let node = graph.index_of(&s.viewpoint).unwrap();
+    assert_eq!(s.waypoints.len(), graph.neighbors(node).len());
+    let rendered = world.data().panorama(&s.scan, &s.viewpoint, &PanoramaConfig { height: 16 }).unwrap();
+    assert_eq!(s.rgbd.len(), 4 * 16 * 32);
+    assert_eq!(s.rgbd[3 * 512 + 100], (rendered.depth[100] / 10.0).clamp(0.0, 1.0));
+    // Each neighbour's cell (3° angle bins, 0.25 m distance bins from 0.25 m) holds the peak 10 of its blob.
+    for &(heading, distance) in &s.waypoints {
+        let a = ((heading.to_degrees() / 3.0).round() as usize) % 120;
+        let d = ((distance / 0.25).round() as usize).saturating_sub(1).min(11);
+        let near = (0..3)
+            .flat_map(|da| (0..3).map(move |dd| (da, dd)))
+            .map(|(da, dd)| s.target[((a + 119 + da) % 120) * 12 + (d + dd).saturating_sub(1).min(11)]);
+        assert!(near.fold(0.0f32, f32::max) > 5.0, "neighbour at {heading:.2} rad, {distance:.2} m");
+    }
+    let a = batches.batch(0, &Device::Cpu).unwrap();
+    assert_eq!(a.rgbd.dims(), &[4, 4, 16, 32]);
+    assert_eq!(flat(&a.target), flat(&batches.batch(0, &Device::Cpu).unwrap().target));
+
+    let cfg = WaypointTrainConfig::tiny(16, 3);
+    let report = train_waypoint(&world, &cfg, &provenance(), None, false).unwrap();
+    let losses: Vec<f32> = report.steps.iter().map(|s| s.loss).collect();
+    let head: f32 = losses[..4].iter().sum::<f32>() / 4.0;
+    let tail: f32 = losses[losses.len() - 4..].iter().sum::<f32>() / 4.0;
+    assert!(tail < 0.8 * head, "training loss {head} -> {tail}: {losses:?}");
+    let again = train_waypoint(&world, &cfg, &provenance(), None, false).unwrap();
+    assert_eq!(losses, again.steps.iter().map(|s| s.loss).collect::<Vec<_>>());
+    assert!(report.best_metrics["chamfer_m"].is_finite());
+    let bad = WaypointTrainConfig { data: WaypointDataConfig { height: 32, batch: 4 }, ..cfg };
+    assert!(matches!(train_waypoint(&world, &bad, &provenance(), None, false), Err(TrainError::Config(_))));
 }

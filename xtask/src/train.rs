@@ -5,7 +5,10 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use sali_train::{Provenance, ViewTrainConfig, WorldViews, train_view_encoder};
+use sali_train::{
+    ImagineReport, InpaintTrainConfig, Provenance, RoomTrainConfig, ViewTrainConfig, WaypointTrainConfig, WorldViews,
+    train_inpaint, train_room_type, train_view_encoder, train_waypoint,
+};
 
 /// Flags of `train`.
 #[derive(Debug, Clone, clap::Args)]
@@ -20,6 +23,39 @@ pub struct TrainArgs {
 pub enum TrainModel {
     /// The view encoder (CNN over a view's RGB + depth), on objects in view, semantic histogram and room type.
     ViewEncoder(ViewEncoderArgs),
+    /// The imagination structure generator (inpaint): guidance from K = 2 history frames → semantics + depth.
+    Inpaint(ImagineArgs),
+    /// The imagination room-type model: ground-truth semantics + depth of a panorama → the room it stands in.
+    RoomType(ImagineArgs),
+    /// The CWP-style waypoint model: RGB-D panorama → 120 × 12 heatmap of the graph neighbours.
+    Waypoint(ImagineArgs),
+}
+
+/// Flags of `train inpaint`, `train room-type` and `train waypoint`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ImagineArgs {
+    /// World directory (from `cargo xtask gen-world`): trains on its train houses, validates on val_unseen.
+    #[arg(long)]
+    pub world: PathBuf,
+    /// Optimiser steps.
+    #[arg(long, default_value_t = 300)]
+    pub steps: usize,
+    /// Seed of initial weights, pairs, augmentation and noise.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output directory (`model.safetensors`, `manifest.json`, `train_log.jsonl`); default
+    /// `fixtures/weights/imagine/<model>`.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Validate every this many steps.
+    #[arg(long, default_value_t = 50)]
+    pub eval_every: usize,
+    /// Pairs per batch (default: the model's training config).
+    #[arg(long)]
+    pub batch: Option<usize>,
+    /// Panorama height H of pairs and model (width 2H; default 64, the imagination tree's size).
+    #[arg(long)]
+    pub height: Option<usize>,
 }
 
 /// Flags of `train view-encoder`.
@@ -71,7 +107,59 @@ pub(crate) fn command_line() -> String {
 pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     match &args.model {
         TrainModel::ViewEncoder(a) => view_encoder(a),
+        TrainModel::Inpaint(a) => imagine("inpaint", a),
+        TrainModel::RoomType(a) => imagine("room-type", a),
+        TrainModel::Waypoint(a) => imagine("waypoint", a),
     }
+}
+
+fn imagine(model: &str, args: &ImagineArgs) -> anyhow::Result<()> {
+    let world = WorldViews::open(&args.world).with_context(|| format!("reading world {}", args.world.display()))?;
+    let out = args.out.clone().unwrap_or_else(|| PathBuf::from("fixtures/weights/imagine").join(model));
+    let provenance = Provenance { command: command_line(), commit: commit(), world: args.world.clone() };
+    let bar = std::io::stderr().is_terminal();
+    let start = std::time::Instant::now();
+    let report: ImagineReport = if model == "inpaint" {
+        let mut cfg = InpaintTrainConfig { seed: args.seed, eval_every: args.eval_every, ..Default::default() };
+        cfg.schedule.steps = args.steps;
+        cfg.data.batch = args.batch.unwrap_or(cfg.data.batch);
+        cfg.data.height = args.height.unwrap_or(cfg.data.height);
+        cfg.model.height = cfg.data.height;
+        train_inpaint(&world, &cfg, &provenance, Some(&out), bar).context("training the inpaint model")?
+    } else if model == "waypoint" {
+        let mut cfg = WaypointTrainConfig { seed: args.seed, eval_every: args.eval_every, ..Default::default() };
+        cfg.schedule.steps = args.steps;
+        cfg.data.batch = args.batch.unwrap_or(cfg.data.batch);
+        cfg.data.height = args.height.unwrap_or(cfg.data.height);
+        cfg.model.height = cfg.data.height;
+        train_waypoint(&world, &cfg, &provenance, Some(&out), bar).context("training the waypoint model")?
+    } else {
+        let mut cfg = RoomTrainConfig { seed: args.seed, eval_every: args.eval_every, ..Default::default() };
+        cfg.schedule.steps = args.steps;
+        cfg.data.batch = args.batch.unwrap_or(cfg.data.batch);
+        cfg.data.height = args.height.unwrap_or(cfg.data.height);
+        cfg.model.height = cfg.data.height;
+        train_room_type(&world, &cfg, &provenance, Some(&out), bar).context("training the room-type model")?
+    };
+    let secs = start.elapsed().as_secs_f64();
+    println!(
+        "{model}: {} parameters, {} steps in {secs:.1} s ({:.0} ms per training step, validations excluded)",
+        report.parameters,
+        report.steps.len(),
+        1000.0 * report.seconds_per_step
+    );
+    for (step, loss) in &report.validation {
+        println!("  step {step:>6}  val loss {loss:.4}");
+    }
+    let metrics: Vec<String> = report.best_metrics.iter().map(|(k, v)| format!("{k} {v:.4}")).collect();
+    println!(
+        "best: step {} val loss {:.4} ({}); wrote {}",
+        report.best.0,
+        report.best.1,
+        metrics.join(", "),
+        display(&out)
+    );
+    Ok(())
 }
 
 fn view_encoder(args: &ViewEncoderArgs) -> anyhow::Result<()> {
