@@ -423,6 +423,43 @@ fn evaluate_inpaint(
     Ok(((total / p) as f32, metrics))
 }
 
+/// The projection baseline of DESIGN §4.5 on fixed batches: the guidance alone, holes filled from the nearest
+/// valid pixel; the same metrics as [`evaluate_inpaint`]'s, prefixed `baseline_`.
+fn projection_baseline(batches: &[StructureBatch]) -> Result<BTreeMap<String, f64>> {
+    let mut acc = [[0.0f64; 4]; 2];
+    for b in batches {
+        for p in b.pairs.iter() {
+            let (g, t) = (&p.input, &p.target);
+            if !g.valid.iter().any(|&v| v) {
+                continue;
+            }
+            let sem = sali_imagine::quality::fill_holes_nearest(&g.semantics, &g.valid, g.height, 1)?;
+            let depth = sali_imagine::quality::fill_holes_nearest(&g.depth_m, &g.valid, g.height, 1)?;
+            for i in 0..sem.len() {
+                let dt = t.depth_m[i];
+                for (k, a) in acc.iter_mut().enumerate() {
+                    if k == 1 && g.valid[i] {
+                        continue;
+                    }
+                    a[0] += f64::from(u8::from(sem[i] == t.semantics[i]));
+                    a[1] += 1.0;
+                    if dt > 0.0 && dt < DEPTH_SCALE_M {
+                        a[2] += f64::from((depth[i].min(DEPTH_SCALE_M) - dt).abs());
+                        a[3] += 1.0;
+                    }
+                }
+            }
+        }
+    }
+    let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { f64::NAN };
+    Ok(BTreeMap::from([
+        ("baseline_sem_acc".to_owned(), ratio(acc[0][0], acc[0][1])),
+        ("baseline_depth_mae_m".to_owned(), ratio(acc[0][2], acc[0][3])),
+        ("baseline_hole_sem_acc".to_owned(), ratio(acc[1][0], acc[1][1])),
+        ("baseline_hole_depth_mae_m".to_owned(), ratio(acc[1][2], acc[1][3])),
+    ]))
+}
+
 /// Train the structure generator on `world`'s training houses, validating on its val_unseen houses.
 ///
 /// With `out`, writes there (each atomically) the best checkpoint [`CHECKPOINT_FILE`] (the `Inpainter` keys),
@@ -439,6 +476,7 @@ pub fn train_inpaint(
     let train = StructureBatches::new(world, Split::Train, cfg.data.clone(), cfg.seed)?;
     let val = StructureBatches::new(world, Split::ValUnseen, cfg.data.clone(), cfg.seed)?;
     let val_set = val.fixed_set(cfg.val_pairs, 4, &cfg.model, &device)?;
+    let baseline = projection_baseline(&val_set)?;
     let varmap = VarMap::new();
     let model = Inpainter::load(trainable_vb(&varmap, cfg.seed, &device), &cfg.model)?;
     let lambda = cfg.lambda;
@@ -457,7 +495,11 @@ pub fn train_inpaint(
             let l = inpaint_loss(&model.forward(&b.input)?, &b.target_semantics, &b.target_depth, lambda)?;
             Ok(Some((l.total, vec![("cross_entropy", l.cross_entropy), ("depth_l1", l.depth_l1)])))
         },
-        || evaluate_inpaint(&model, &val_set, lambda),
+        || {
+            let (loss, mut metrics) = evaluate_inpaint(&model, &val_set, lambda)?;
+            metrics.extend(baseline.iter().map(|(k, v)| (k.clone(), *v)));
+            Ok((loss, metrics))
+        },
     )
 }
 

@@ -114,6 +114,8 @@ fn toy_inpaint_training_lowers_the_loss_repeats_by_seed_and_writes_a_loadable_ch
     let (v0, v1) = (report.validation[0].1, report.validation.last().unwrap().1);
     assert!(v1 < 0.7 * v0, "validation loss {v0} -> {v1}");
     assert!(report.best_metrics["sem_acc"] > 0.2, "{:?}", report.best_metrics);
+    let baseline = report.best_metrics["baseline_sem_acc"];
+    assert!(baseline > 0.0 && baseline < 1.0, "projection baseline {baseline}");
 
     let again = train_inpaint(&world, &cfg, &provenance(), None, false).unwrap();
     assert_eq!(losses, again.steps.iter().map(|s| s.loss).collect::<Vec<_>>(), "same seed, same losses");
