@@ -7,6 +7,10 @@
 //! * [`train_view_encoder`] pre-trains `sali_policy::ViewEncoderPretraining` with candle autograd and AdamW,
 //!   keeping the checkpoint with the best validation loss (val_unseen houses), with a JSONL log, a progress bar
 //!   and a manifest (seed, config, command, commit, metrics); outputs appear atomically.
+//! * [`StructureBatches`] turns `sali_env::stream::ImaginationSamples` into seeded pairs for the imagination
+//!   models (history splatted into the next viewpoint, augmented; the panorama there and its room as targets);
+//!   [`WaypointBatches`] pairs a viewpoint's RGB-D panorama with CWP's heatmap of its graph neighbours;
+//!   [`train_inpaint`], [`train_room_type`] and [`train_waypoint`] train `sali-imagine`'s models the same way.
 //! * [`extract_features`] runs a trained encoder over every viewpoint of a world (36 views + REVERIE object
 //!   crops) into one `sali_policy::FeatureFile`.
 //!
@@ -15,12 +19,22 @@
 mod checkpoint;
 mod error;
 mod features;
+mod imagine_data;
+mod imagine_training;
 mod view_data;
 mod view_training;
 
 pub use checkpoint::{Manifest, Provenance, load_manifest, save_tensors};
 pub use error::{Result, TrainError};
 pub use features::{FeatureConfig, FeatureStats, extract_features, read_bboxes};
+pub use imagine_data::{
+    StructureBatch, StructureBatches, StructureDataConfig, StructurePair, WaypointBatch, WaypointBatches,
+    WaypointDataConfig, WaypointSample, pano_frame, rgbd_planar, splat_history, target_structure,
+};
+pub use imagine_training::{
+    ImagineReport, ImagineStep, InpaintTrainConfig, RoomTrainConfig, Schedule, WaypointTrainConfig, train_inpaint,
+    train_room_type, train_waypoint,
+};
 pub use view_data::{ViewBatch, ViewBatches, ViewDataConfig, WorldViews};
 pub use view_training::{
     CHECKPOINT_FILE, LOG_FILE, MANIFEST_FILE, StepRecord, TrainReport, ViewTrainConfig, train_view_encoder,
