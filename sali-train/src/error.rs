@@ -12,6 +12,12 @@ pub enum TrainError {
     /// A model could not be built, loaded or run.
     #[error(transparent)]
     Policy(#[from] sali_policy::PolicyError),
+    /// Episodes or their split could not be loaded (e.g. a split the world has no episodes for).
+    #[error(transparent)]
+    Agent(#[from] sali_agent::AgentError),
+    /// A navigation graph could not be read.
+    #[error(transparent)]
+    Eval(#[from] sali_eval::EvalError),
     /// A tensor operation failed inside candle.
     #[error(transparent)]
     Candle(#[from] candle_core::Error),

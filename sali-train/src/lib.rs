@@ -9,18 +9,27 @@
 //!   and a manifest (seed, config, command, commit, metrics); outputs appear atomically.
 //! * [`extract_features`] runs a trained encoder over every viewpoint of a world (36 views + REVERIE object
 //!   crops) into one `sali_policy::FeatureFile`.
+//! * [`PolicyData`] builds DUET's pre-training batches (MLM, MRC, SAP, OG) from a world's annotated paths and its
+//!   feature file; [`pretrain_policy`] pre-trains `sali_policy::pretrain::GlocalTextPathCmtPreTraining` on them
+//!   with DUET's task sampling, optimiser and schedule, keeping the best checkpoint by validation SAP accuracy.
 //!
 //! Models, their keys and losses live in `sali-policy`; this crate holds data, loops and outputs.
 
 mod checkpoint;
 mod error;
 mod features;
+mod policy_data;
+mod policy_pretrain;
 mod view_data;
 mod view_training;
 
 pub use checkpoint::{Manifest, Provenance, load_manifest, save_tensors};
 pub use error::{Result, TrainError};
 pub use features::{FeatureConfig, FeatureStats, extract_features, read_bboxes};
+pub use policy_data::{MlmVocab, PolicyData, PolicyDataConfig};
+pub use policy_pretrain::{
+    PolicyPretrainConfig, PolicyPretrainInputs, PolicyPretrainReport, PolicyStepRecord, SapValidation, pretrain_policy,
+};
 pub use view_data::{ViewBatch, ViewBatches, ViewDataConfig, WorldViews};
 pub use view_training::{
     CHECKPOINT_FILE, LOG_FILE, MANIFEST_FILE, StepRecord, TrainReport, ViewTrainConfig, train_view_encoder,

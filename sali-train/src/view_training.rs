@@ -329,24 +329,24 @@ pub(crate) fn progress_bar(len: usize, show: bool) -> indicatif::ProgressBar {
 
 /// The JSONL log: written to a temporary sibling and renamed into place when the run ends, so a log next to a
 /// checkpoint always belongs to it.
-struct Log {
+pub(crate) struct Log {
     path: std::path::PathBuf,
     tmp: std::path::PathBuf,
     file: std::io::BufWriter<std::fs::File>,
 }
 
 impl Log {
-    fn new(path: &Path) -> Result<Self> {
+    pub(crate) fn new(path: &Path) -> Result<Self> {
         let tmp = path.with_extension(format!("jsonl.tmp-{}", std::process::id()));
         let file = std::fs::File::create(&tmp).map_err(|e| io_err(&tmp, e))?;
         Ok(Self { path: path.to_path_buf(), tmp, file: std::io::BufWriter::new(file) })
     }
 
-    fn line(&mut self, value: &serde_json::Value) -> Result<()> {
+    pub(crate) fn line(&mut self, value: &serde_json::Value) -> Result<()> {
         writeln!(self.file, "{value}").map_err(|e| io_err(&self.tmp, e))
     }
 
-    fn finish(mut self) -> Result<()> {
+    pub(crate) fn finish(mut self) -> Result<()> {
         self.file.flush().map_err(|e| io_err(&self.tmp, e))?;
         std::fs::rename(&self.tmp, &self.path).map_err(|e| io_err(&self.path, e))
     }
