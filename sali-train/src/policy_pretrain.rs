@@ -48,7 +48,7 @@ pub struct PolicyPretrainConfig {
     /// Global gradient-norm clip (DUET: 5).
     pub grad_clip: f64,
     /// Std of the normal init of matrices and embeddings (HF BERT: 0.02).
-    pub init_std: f32,
+    pub init_std: f64,
     /// Validate every this many steps, and at the last.
     pub eval_every: usize,
     /// The validation split (its SAP accuracy picks the best checkpoint).
@@ -102,6 +102,21 @@ impl PolicyPretrainConfig {
             probe_episodes: 64,
             seed: 0,
         }
+    }
+
+    /// [`Self::small`] sized to `inputs`: `D` and the semantic classes of the feature file, the vocabulary's length.
+    pub fn for_inputs(task: TaskKind, inputs: &PolicyPretrainInputs) -> Result<Self> {
+        let features = FeatureFile::open(&inputs.features)?;
+        let (scan, vp) = features
+            .viewpoints()
+            .first()
+            .cloned()
+            .ok_or_else(|| TrainError::Config(format!("{}: no viewpoints", inputs.features.display())))?;
+        let classes = features.view_semantics(&scan, &vp)?.map(|t| t.dim(1)).transpose()?.ok_or_else(|| {
+            TrainError::Config(format!("{}: no view semantics (the MRC target)", inputs.features.display()))
+        })?;
+        let vocab = crate::policy_data::MlmVocab::from_vocab_file(&inputs.vocab)?.random_range.1 as usize;
+        Ok(Self::small(task, features.feature_size(), classes, vocab))
     }
 
     /// A tiny run for tests: hidden 32, one layer everywhere, batch 4, no warm-up.
@@ -364,7 +379,7 @@ pub fn pretrain_policy(
     }
 
     // HF BERT init (normal(std), LayerNorm 1, biases 0), seeded; LXMERT weights are not available offline.
-    let init = Weights::random(cfg.seed, cfg.init_std, &device);
+    let init = Weights::random(cfg.seed, cfg.init_std as f32, &device);
     GlocalTextPathCmtPreTraining::load(init.root(), &cfg.model, &head_tasks)?;
     let vars: HashMap<String, Var> =
         init.loaded_tensors().into_iter().map(|(k, t)| Ok((k, Var::from_tensor(&t)?))).collect::<Result<_>>()?;

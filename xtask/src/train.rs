@@ -5,7 +5,11 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use sali_train::{Provenance, ViewTrainConfig, WorldViews, train_view_encoder};
+use sali_agent::TaskKind;
+use sali_train::{
+    PolicyPretrainConfig, PolicyPretrainInputs, Provenance, ViewTrainConfig, WorldViews, pretrain_policy,
+    train_view_encoder,
+};
 
 /// Flags of `train`.
 #[derive(Debug, Clone, clap::Args)]
@@ -20,6 +24,50 @@ pub struct TrainArgs {
 pub enum TrainModel {
     /// The view encoder (CNN over a view's RGB + depth), on objects in view, semantic histogram and room type.
     ViewEncoder(ViewEncoderArgs),
+    /// DUET's policy pre-training (MLM, MRC, SAP; OG too for REVERIE) on a world's annotated paths and features.
+    PolicyPretrain(PolicyPretrainArgs),
+}
+
+/// The dataset a policy trains on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum PolicyTask {
+    /// R2R (MLM, MRC, SAP).
+    R2r,
+    /// REVERIE (MLM, MRC, SAP, OG).
+    Reverie,
+}
+
+/// Flags of `train policy-pretrain`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct PolicyPretrainArgs {
+    /// World directory (from `cargo xtask gen-world`): trains on its train split.
+    #[arg(long)]
+    pub world: PathBuf,
+    /// The world's feature file (`cargo xtask features`), with view semantics (the MRC target).
+    #[arg(long)]
+    pub features: PathBuf,
+    /// R2R or REVERIE.
+    #[arg(long, value_enum)]
+    pub task: PolicyTask,
+    /// Optimiser steps (10 % of them warm-up).
+    #[arg(long, default_value_t = 3000)]
+    pub steps: usize,
+    /// Seed of initial weights, task draws and batches.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output directory (`model.safetensors`, `manifest.json`, `train_log.jsonl`); default
+    /// `fixtures/weights/policy-pretrain-<task>`.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Validate (SAP accuracy) every this many steps.
+    #[arg(long, default_value_t = 250)]
+    pub eval_every: usize,
+    /// The split whose SAP accuracy picks the best checkpoint.
+    #[arg(long, default_value = "val_unseen")]
+    pub val_split: String,
+    /// The tokenizer's vocabulary.
+    #[arg(long, default_value = "fixtures/vocab.txt")]
+    pub vocab: PathBuf,
 }
 
 /// Flags of `train view-encoder`.
@@ -71,7 +119,48 @@ pub(crate) fn command_line() -> String {
 pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     match &args.model {
         TrainModel::ViewEncoder(a) => view_encoder(a),
+        TrainModel::PolicyPretrain(a) => policy_pretrain(a),
     }
+}
+
+fn policy_pretrain(args: &PolicyPretrainArgs) -> anyhow::Result<()> {
+    let task = match args.task {
+        PolicyTask::R2r => TaskKind::R2r,
+        PolicyTask::Reverie => TaskKind::Reverie,
+    };
+    let inputs =
+        PolicyPretrainInputs { world: args.world.clone(), features: args.features.clone(), vocab: args.vocab.clone() };
+    let base = PolicyPretrainConfig::for_inputs(task, &inputs).context("sizing the model to the inputs")?;
+    let cfg = PolicyPretrainConfig {
+        steps: args.steps,
+        warmup_steps: args.steps / 10,
+        seed: args.seed,
+        eval_every: args.eval_every,
+        val_split: args.val_split.clone(),
+        ..base
+    };
+    let out =
+        args.out.clone().unwrap_or_else(|| PathBuf::from(format!("fixtures/weights/policy-pretrain-{}", task.name())));
+    let provenance = Provenance { command: command_line(), commit: commit(), world: args.world.clone() };
+    let start = std::time::Instant::now();
+    let report = pretrain_policy(&inputs, &cfg, &provenance, Some(&out), std::io::stderr().is_terminal())
+        .context("pre-training the policy")?;
+    let secs = start.elapsed().as_secs_f64();
+    println!(
+        "policy pre-training ({}): {} parameters, {} steps in {secs:.1} s ({:.0} ms/step)",
+        task.name(),
+        report.parameters,
+        report.steps.len(),
+        1000.0 * secs / report.steps.len().max(1) as f64
+    );
+    for (t, (before, after)) in &report.probe_losses {
+        println!("  {t:<4} train probe loss {before:.4} -> {after:.4}");
+    }
+    for v in &report.validation {
+        println!("  step {:>6}  val SAP accuracy {:.3}  loss {:.4}", v.step, v.accuracy, v.loss);
+    }
+    println!("best: step {} val SAP accuracy {:.3}; wrote {}", report.best.step, report.best.accuracy, display(&out));
+    Ok(())
 }
 
 fn view_encoder(args: &ViewEncoderArgs) -> anyhow::Result<()> {
