@@ -312,7 +312,8 @@ impl PolicyData {
         }
         let tokens = episodes.iter().map(|e| tokenizer.encode(&e.instruction)).collect::<sali_policy::Result<_>>()?;
         let mut pos_vps = Vec::with_capacity(episodes.len());
-        let mut visible: HashMap<(String, String), Vec<u32>> = HashMap::new();
+        // Per scan, the object ids each node's panorama holds (read once; REVERIE only).
+        let mut objects_at: HashMap<String, Vec<Vec<String>>> = HashMap::new();
         for ep in &episodes {
             let paths = &scans[&ep.scan];
             for vp in &ep.path {
@@ -323,18 +324,18 @@ impl PolicyData {
             }
             let mut pos = vec![];
             if let (TaskKind::Reverie, Some(obj)) = (cfg.task, &ep.obj_id) {
-                let key = (ep.scan.clone(), obj.clone());
-                if !visible.contains_key(&key) {
-                    let mut nodes = vec![];
-                    for n in 0..paths.graph.len() as u32 {
-                        let objects = features.object_features(&ep.scan, paths.graph.id(n))?;
-                        if objects.ids.iter().take(cfg.max_objects).any(|id| id == obj) {
-                            nodes.push(n);
-                        }
-                    }
-                    visible.insert(key.clone(), nodes);
+                if !objects_at.contains_key(&ep.scan) {
+                    let ids = (0..paths.graph.len() as u32)
+                        .map(|n| {
+                            let mut ids = features.object_features(&ep.scan, paths.graph.id(n))?.ids;
+                            ids.truncate(cfg.max_objects);
+                            Ok(ids)
+                        })
+                        .collect::<Result<Vec<_>>>()?;
+                    objects_at.insert(ep.scan.clone(), ids);
                 }
-                pos = visible[&key].clone();
+                let at = &objects_at[&ep.scan];
+                pos = (0..at.len() as u32).filter(|&n| at[n as usize].iter().any(|id| id == obj)).collect();
                 if pos.is_empty() {
                     // The object's features are missing: the annotated goal stands in for DUET's `pos_vps`.
                     pos.push(paths.node(&ep.scan, ep.path.last().map_or("", String::as_str))?);
@@ -565,10 +566,15 @@ impl PolicyData {
             (ep.heading, 0.0)
         } else {
             let prev = &panos[panos.len() - 2];
-            let k = prev.cands.iter().position(|&c| c == cur).ok_or_else(|| {
-                TrainError::Config(format!("{}: consecutive path nodes are not adjacent", ep.instr_id))
-            })?;
-            view_angles(prev.cand_views[k])
+            match prev.cands.iter().position(|&c| c == cur) {
+                Some(k) => view_angles(prev.cand_views[k]),
+                None => {
+                    // A path cut to `max_steps` + the end jumps to the end: face the view towards it.
+                    let (from, to) = (paths.graph.position(path[path.len() - 2]), paths.graph.position(cur));
+                    let elevation = (to[2] - from[2]).atan2((to[0] - from[0]).hypot(to[1] - from[1]));
+                    view_angles(nearest_view(heading_between(from, to), elevation))
+                }
+            }
         };
         // `get_gmap_inputs`: [None] + visited (path order, step id = last visit + 1) + unvisited (first seen).
         let mut visited: Vec<(u32, i64)> = vec![];

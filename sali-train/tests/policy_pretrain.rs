@@ -153,6 +153,43 @@ fn sap_target_is_the_next_node_of_the_annotated_path() {
     assert!(model.forward(&a).unwrap().loss.to_scalar::<f32>().unwrap().is_finite());
 }
 
+/// REVERIE's SAP: stop exactly where the target object is visible, else move to an unvisited map node; OG's label
+/// names the target among the current node's objects.
+#[test]
+fn reverie_sap_stops_where_the_object_is_visible() {
+    let f = fixture();
+    let data = data(&f, TaskKind::Reverie, "train", 7);
+    let file = FeatureFile::open(&f.features).unwrap();
+    let (mut stops, mut moves) = (0, 0);
+    for draw in 0..6 {
+        let batch = data.batch(Task::Sap, draw).unwrap();
+        let TaskLabels::Sap { global_act_labels, local_act_labels } = &batch.labels else { panic!("SAP labels") };
+        for (i, &e) in data.draw_episodes(Task::Sap, draw).iter().enumerate() {
+            let ep = &data.episodes()[e];
+            let here = batch.traj_vpids[i].last().unwrap();
+            let visible = file.object_features(&ep.scan, here).unwrap().ids.contains(ep.obj_id.as_ref().unwrap());
+            let (g, l) = (global_act_labels[i], local_act_labels[i]);
+            assert_eq!((g, l) == (0, 0), visible, "{}: stop iff the object is visible from {here}", ep.instr_id);
+            if visible {
+                stops += 1;
+            } else {
+                assert!(g > 0 && !batch.gmap_visited_masks[i][g as usize]);
+                assert!(l >= 1 && (l as usize) <= batch.traj_cand_vpids[i].last().unwrap().len());
+                moves += 1;
+            }
+        }
+        let og = data.batch(Task::Og, draw).unwrap();
+        let TaskLabels::Og { obj_labels } = &og.labels else { panic!("OG labels") };
+        for (i, &e) in data.draw_episodes(Task::Og, draw).iter().enumerate() {
+            let ep = &data.episodes()[e];
+            let ids = file.object_features(&ep.scan, og.traj_vpids[i].last().unwrap()).unwrap().ids;
+            assert!(obj_labels[i] >= 0, "{}: the goal node sees the target", ep.instr_id);
+            assert_eq!(Some(&ids[obj_labels[i] as usize]), ep.obj_id.as_ref());
+        }
+    }
+    assert!(stops > 0 && moves > 0, "stops {stops}, moves {moves}");
+}
+
 #[test]
 fn mlm_and_mrc_masks_follow_duet() {
     let f = fixture();
