@@ -18,6 +18,12 @@ pub enum TrainError {
     /// Guidance could not be splatted.
     #[error(transparent)]
     Projector(#[from] sali_projector::ProjectorError),
+    /// Episodes or their split could not be loaded (e.g. a split the world has no episodes for).
+    #[error(transparent)]
+    Agent(#[from] sali_agent::AgentError),
+    /// A navigation graph could not be read.
+    #[error(transparent)]
+    Eval(#[from] sali_eval::EvalError),
     /// A tensor operation failed inside candle.
     #[error(transparent)]
     Candle(#[from] candle_core::Error),

@@ -13,6 +13,9 @@
 //!   [`train_inpaint`], [`train_room_type`] and [`train_waypoint`] train `sali-imagine`'s models the same way.
 //! * [`extract_features`] runs a trained encoder over every viewpoint of a world (36 views + REVERIE object
 //!   crops) into one `sali_policy::FeatureFile`.
+//! * [`PolicyData`] builds DUET's pre-training batches (MLM, MRC, SAP, OG) from a world's annotated paths and its
+//!   feature file; [`pretrain_policy`] pre-trains `sali_policy::pretrain::GlocalTextPathCmtPreTraining` on them
+//!   with DUET's task sampling, optimiser and schedule, keeping the best checkpoint by validation SAP accuracy.
 //!
 //! Models, their keys and losses live in `sali-policy`; this crate holds data, loops and outputs.
 
@@ -21,6 +24,8 @@ mod error;
 mod features;
 mod imagine_data;
 mod imagine_training;
+mod policy_data;
+mod policy_pretrain;
 mod view_data;
 mod view_training;
 
@@ -34,6 +39,10 @@ pub use imagine_data::{
 pub use imagine_training::{
     ImagineReport, ImagineStep, InpaintTrainConfig, RoomTrainConfig, Schedule, WaypointTrainConfig, train_inpaint,
     train_room_type, train_waypoint,
+};
+pub use policy_data::{MlmVocab, PolicyData, PolicyDataConfig};
+pub use policy_pretrain::{
+    PolicyPretrainConfig, PolicyPretrainInputs, PolicyPretrainReport, PolicyStepRecord, SapValidation, pretrain_policy,
 };
 pub use view_data::{ViewBatch, ViewBatches, ViewDataConfig, WorldViews};
 pub use view_training::{
