@@ -9,8 +9,9 @@
 //! navigable node of each. [`build_policy_inputs`] turns a batch of memories into the padded tensors
 //! the policy reads (DUET_SPEC §7.1 names, shapes and orders, plus the imagination inputs).
 //!
-//! [`DuetScene`] parses DUET's reference scenes and [`teacher_forced_rollout`] replays their teacher-forced rollouts
-//! through the memory, with the network supplied by the caller (the parity checks of the graph and of the policy).
+//! [`DuetScene`] parses DUET's reference scenes (also read by `sali-agent`'s replay, which check-parity runs with candle
+//! in the loop) and [`teacher_forced_rollout`] replays their teacher-forced rollouts through the memory alone, with
+//! the recorded embeddings (this crate's parity test).
 //!
 //! It does no IO and runs no network: node embeddings come from the caller (the policy's panorama
 //! encoder), imagined panoramas are opaque [`PanoramaHandle`]s, and tensors are plain
