@@ -4,7 +4,7 @@ use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
     let path = common::scratch_file("pt", data);
-    let _ = sali_policy::checkpoint::read_state_dict(&path);
+    let _ = sali_policy::duet::checkpoint::read_state_dict(&path);
 });
 
 #[path = "common.rs"]

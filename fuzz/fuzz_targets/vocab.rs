@@ -1,7 +1,7 @@
 //! A WordPiece `vocab.txt`, then an instruction through it.
 #![no_main]
 use libfuzzer_sys::fuzz_target;
-use sali_policy::tokenizer::BertTokenizer;
+use sali_policy::BertTokenizer;
 
 fuzz_target!(|data: &[u8]| {
     if let Ok(text) = std::str::from_utf8(data) {

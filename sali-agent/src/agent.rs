@@ -7,8 +7,8 @@ use sali_env::episodes::heading_between;
 use sali_env::observe::ObservationSource;
 use sali_eval::{Connectivity, SubmissionItem};
 use sali_graph::{ExportConfig, MemoryConfig};
+use sali_policy::BertTokenizer;
 use sali_policy::GlocalTextPathNavCMT;
-use sali_policy::tokenizer::BertTokenizer;
 use serde::{Deserialize, Serialize};
 
 use crate::episodes::Episode;

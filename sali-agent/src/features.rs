@@ -13,7 +13,7 @@ use rand_chacha::ChaCha8Rng;
 use sali_env::render::{Frame, NUM_VIEWS, ViewConfig, view_angles};
 use sali_env::stream::WorldData;
 use sali_eval::BBoxesFile;
-use sali_policy::features::FeatureFile;
+use sali_policy::FeatureFile;
 
 use crate::error::{AgentError, Result};
 

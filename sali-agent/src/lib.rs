@@ -15,7 +15,7 @@
 //! use std::sync::Arc;
 //! use sali_agent::{Agent, AgentConfig, HistogramConfig, SemanticHistogramFeatures, TaskKind, load_episodes};
 //! use sali_env::observe::{ObservationSource, RenderSource};
-//! use sali_policy::{Config, GlocalTextPathNavCMT, Weights, tokenizer::BertTokenizer};
+//! use sali_policy::{BertTokenizer, Config, GlocalTextPathNavCMT, Weights};
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
 //! let dir = std::path::Path::new("fixtures/world");
 //! let cfg = Config { vocab_size: 1000, max_position_embeddings: 256, image_feat_size: 64, ..Config::tiny() };

@@ -13,8 +13,8 @@ use std::path::Path;
 
 use candle_core::{DType, Tensor};
 use sali_graph::{DuetScene, PolicyInputs, RolloutKind, SceneRollout, StepPanorama, TEACHER_ENDED};
-use sali_policy::parity::{Comparison, Tolerances, compare, navigation_outputs};
-use sali_policy::reference::TensorFile;
+use sali_policy::duet::parity::{Comparison, Tolerances, compare, navigation_outputs};
+use sali_policy::duet::reference::TensorFile;
 use sali_policy::{GlocalTextPathNavCMT, TextContext};
 
 use crate::error::{AgentError, Result};

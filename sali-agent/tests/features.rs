@@ -44,7 +44,7 @@ fn padded_histograms_are_class_fractions_and_projections_are_seeded() {
 
 #[test]
 fn a_feature_file_serves_views_and_objects_in_duets_layout() {
-    use sali_policy::features::{FeatureFile, FeatureWriter, ObjectRecord};
+    use sali_policy::{FeatureFile, FeatureWriter, ObjectRecord};
     let dir = tempfile::tempdir().expect("tempdir");
     let path = dir.path().join("features.safetensors");
     let d = 3;

@@ -15,7 +15,7 @@ use sali_eval::{
     Annotations, BBoxesFile, Connectivity, EvalConfig, Evaluator, ObjectVisibility, Protocol, Submission,
     SubmissionFormat,
 };
-use sali_policy::tokenizer::BertTokenizer;
+use sali_policy::BertTokenizer;
 use sali_policy::{Config, GlocalTextPathNavCMT, Weights};
 
 const DIM: usize = 64;

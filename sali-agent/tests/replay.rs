@@ -1,7 +1,7 @@
 //! check-parity's closed loop through the agent's driver: DUET's recorded rollouts, candle in the loop.
 
 use candle_core::Device;
-use sali_policy::parity::{Tolerances, load_reference_model};
+use sali_policy::duet::parity::{Tolerances, load_reference_model};
 
 fn replay(folder: &str) {
     let Some(dir) = sali_testkit::shared(&format!("reference/{folder}")) else { return };

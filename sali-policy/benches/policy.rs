@@ -4,8 +4,8 @@
 
 use candle_core::Device;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use sali_policy::duet::synthetic::{StepShape, synthetic_step};
 use sali_policy::kernel::{Activation, PackedWeight};
-use sali_policy::synthetic::{StepShape, synthetic_step};
 use sali_policy::{Config, GlocalTextPathNavCMT, Weights};
 
 fn bench(c: &mut Criterion) {

@@ -6,7 +6,7 @@
 use std::time::Instant;
 
 use candle_core::Device;
-use sali_policy::synthetic::{StepShape, synthetic_step};
+use sali_policy::duet::synthetic::{StepShape, synthetic_step};
 use sali_policy::{Config, GlocalTextPathNavCMT, Weights};
 
 fn time<F: FnMut() -> sali_policy::Result<()>>(name: &str, mut f: F) -> sali_policy::Result<()> {

@@ -221,13 +221,13 @@ impl FeatureWriter {
     }
 }
 
-/// Write `bytes` atomically (see [`crate::checkpoint::write_atomically`]), creating the directory.
+/// Write `bytes` atomically (see [`crate::write_atomically`]), creating the directory.
 fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
     let io = |source| PolicyError::Io { path: path.to_path_buf(), source };
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(io)?;
     }
-    crate::checkpoint::write_atomically(path, |w| w.write_all(bytes)).map_err(io)
+    crate::io::write_atomically(path, |w| w.write_all(bytes)).map_err(io)
 }
 
 /// Byte range of one tensor inside the mapped file, with its shape.

@@ -5,9 +5,10 @@
 //! global branch with γ-weighted score fusion (paper §3.1.2). It does not build the graph-side inputs
 //! (that is `sali-graph`). Weights loaded as `candle_core::Var`s ([`Weights::trainable_from_safetensors`],
 //! [`Weights::from_vars`]) run the same modules on differentiable candle ops ([`Backend::Autograd`]);
-//! [`pretrain`] holds DUET's pre-training heads and losses and the imitation loss. [`view_encoder`] is the
+//! [`pretrain`] holds DUET's pre-training heads and losses and the imitation loss. [`ViewEncoder`] is the
 //! small CNN that turns a view's RGB + depth into the image features (with its pre-training heads), and
-//! [`features`] the memory-mapped per-world feature file. Training loops live elsewhere.
+//! [`FeatureFile`] the memory-mapped per-world feature file. [`duet`] groups the tooling around DUET itself
+//! (checkpoint converter, reference folders, parity checks). Training loops live elsewhere.
 //!
 //! ```
 //! use candle_core::Device;
@@ -19,34 +20,39 @@
 //! # Ok::<(), sali_policy::PolicyError>(())
 //! ```
 
-pub mod attention;
-pub mod checkpoint;
-pub mod config;
-pub mod cross;
-pub mod error;
-pub mod features;
-pub mod fusion;
+mod attention;
+mod config;
+mod cross;
+pub mod duet;
+mod error;
+mod features;
+mod fusion;
 #[doc(hidden)]
 pub mod fuzzing;
+// Public for the crate's own benches only (its packed-weight kernel timed alone).
+mod io;
+#[doc(hidden)]
 pub mod kernel;
-pub mod language;
-pub mod model;
-pub mod nn;
-pub mod panorama;
-pub mod parity;
+mod language;
+mod model;
+mod nn;
+mod panorama;
 pub mod pretrain;
-pub mod reference;
-pub mod sali;
-pub mod synthetic;
-pub mod tokenizer;
-pub mod view_encoder;
-pub mod weights;
+mod sali;
+mod tokenizer;
+mod view_encoder;
+mod weights;
 
 pub use config::Config;
 pub use error::{PolicyError, Result};
-pub use features::{FeatureFile, FeatureWriter, ObjectFeatures, ObjectRecord};
+pub use features::{FEATURE_VERSION, FeatureFile, FeatureWriter, ObjectFeatures, ObjectRecord, VIEWS_PER_VIEWPOINT};
+pub use io::write_atomically;
 pub use model::{GlocalTextPathNavCMT, NavigationInputs, NavigationOutputs, TextContext};
 pub use panorama::{PanoramaInputs, PanoramaOutputs};
 pub use sali::{Gamma, ImaginationInputs, SaliConfig, SaliOutputs, SaliPolicy};
-pub use view_encoder::{ViewEncoder, ViewEncoderConfig, ViewEncoderPretraining, ViewPixels, ViewTargets};
-pub use weights::{Backend, Init, Vb, Weights};
+pub use tokenizer::{BertTokenizer, DUET_MAX_INSTR_LEN};
+pub use view_encoder::{
+    PixelBox, ViewEncoder, ViewEncoderConfig, ViewEncoderPretraining, ViewPixels, ViewTargets, parameter_count,
+    views_tensor,
+};
+pub use weights::{Backend, Init, Vb, Weights, expected_keys, read_safetensors_metadata};

@@ -209,7 +209,7 @@ impl GlocalTextPathNavCMT {
     /// Mode `navigation` with every output a tensor of the autograd graph: the training form (DUET's
     /// rollout keeps the graph; the IL loss back-propagates through it). The encoders are the ones
     /// [`Self::forward_navigation`] runs; the heads, masking and fusion are differentiable tensor ops
-    /// ([`duet_fusion_tensors`]) instead of the host loop.
+    /// (the fusion module's `duet_fusion_tensors`) instead of the host loop.
     pub fn forward_navigation_tensors(&self, text: &TextContext, inp: &NavigationInputs) -> Result<NavigationOutputs> {
         let host = self.check_navigation(text, inp)?;
         let tokens = self.global_tokens(inp)?;

@@ -16,12 +16,12 @@ use candle_core::{D, DType, Tensor};
 
 use crate::config::Config;
 use crate::cross::{GlobalMapEncoder, LocalVpEncoder};
+use crate::duet::reference::TensorFile;
 use crate::error::{PolicyError, Result, input_err};
 use crate::fusion::{FusionMasks, duet_fusion_tensors};
 use crate::language::{BertEmbeddings, LanguageEncoder, ids_u32};
 use crate::nn::{ClsPrediction, LayerNorm, Linear, extend_neg_masks, log_softmax};
 use crate::panorama::{ImageEmbeddings, PanoramaInputs, length_mask};
-use crate::reference::TensorFile;
 use crate::weights::Vb;
 
 /// A pre-training task of DUET (`pretrain_tasks`).

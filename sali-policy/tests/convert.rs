@@ -1,8 +1,8 @@
 //! `convert`: DUET's on-disk checkpoint to safetensors, exactly the reference weights.
 
 use candle_core::{Device, Tensor};
-use sali_policy::checkpoint::{convert, model_key};
-use sali_policy::weights::read_safetensors_metadata;
+use sali_policy::duet::checkpoint::{convert, model_key};
+use sali_policy::read_safetensors_metadata;
 use sali_policy::{Config, PolicyError};
 
 use crate::common::shared;
@@ -71,7 +71,7 @@ fn stored_keys_map_to_model_keys() {
 fn reads_the_fuzz_seed_checkpoint() {
     // fuzz/seeds/make_checkpoint_seed.py: a contiguous 2x3 tensor and a strided view of 2 elements.
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../fuzz/seeds/checkpoint/tiny.pt");
-    let tensors = sali_policy::checkpoint::read_state_dict(&path).expect("the seed reads");
+    let tensors = sali_policy::duet::checkpoint::read_state_dict(&path).expect("the seed reads");
     let mut values: Vec<(String, Vec<f32>)> =
         tensors.into_iter().map(|(k, t)| (k, t.flatten_all().and_then(|t| t.to_vec1()).expect("f32"))).collect();
     // A pickled dict's order is not the state dict's contract (the converter writes keys sorted).
@@ -90,7 +90,7 @@ fn a_pickle_claiming_more_elements_than_its_storage_is_refused_before_allocating
     // Shapes of 2^70 (overflows usize) and 2^40 elements (stride 0) over a 6-element storage.
     for name in ["huge_shape.pt", "huge_count.pt"] {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data").join(name);
-        let err = sali_policy::checkpoint::read_state_dict(&path).expect_err(name);
+        let err = sali_policy::duet::checkpoint::read_state_dict(&path).expect_err(name);
         // Refused either by candle's shape conversion or by our element count against the storage; both name the
         // tensor, and neither allocates the claimed size (the test would abort on a 2^40-element buffer).
         let text = err.to_string();
@@ -128,7 +128,7 @@ fn a_write_that_fails_midway_leaves_the_previous_file_whole() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("out.bin");
     std::fs::write(&path, b"previous").unwrap();
-    let err = sali_policy::checkpoint::write_atomically(&path, |w| {
+    let err = sali_policy::write_atomically(&path, |w| {
         w.write_all(b"half of the new")?;
         Err(std::io::Error::other("disk full"))
     });
@@ -136,7 +136,7 @@ fn a_write_that_fails_midway_leaves_the_previous_file_whole() {
     assert_eq!(std::fs::read(&path).unwrap(), b"previous");
     let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
     assert_eq!(left.len(), 1, "a temporary was left behind: {left:?}");
-    sali_policy::checkpoint::write_atomically(&path, |w| w.write_all(b"new")).unwrap();
+    sali_policy::write_atomically(&path, |w| w.write_all(b"new")).unwrap();
     assert_eq!(std::fs::read(&path).unwrap(), b"new");
 }
 
@@ -148,7 +148,7 @@ fn fuzz_regressions_of_the_checkpoint_reader_are_typed_errors() {
     let mut seen = 0;
     for entry in std::fs::read_dir(&dir).expect("fuzz/regressions/checkpoint") {
         let path = entry.expect("entry").path();
-        let err = sali_policy::checkpoint::read_state_dict(&path).expect_err("a broken checkpoint");
+        let err = sali_policy::duet::checkpoint::read_state_dict(&path).expect_err("a broken checkpoint");
         assert!(matches!(err, PolicyError::Checkpoint { .. }), "{}: {err}", path.display());
         seen += 1;
     }

@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use candle_core::Device;
 use sali_policy::PolicyError;
-use sali_policy::features::{FeatureFile, FeatureWriter, ObjectRecord};
+use sali_policy::{FeatureFile, FeatureWriter, ObjectRecord};
 
 const D: usize = 5;
 const C: usize = 3;

@@ -3,7 +3,7 @@
 use std::collections::HashMap;
 
 use candle_core::{DType, Device, Tensor};
-use sali_policy::weights::expected_keys;
+use sali_policy::expected_keys;
 use sali_policy::{Config, GlocalTextPathNavCMT, PolicyError, Weights};
 
 use crate::common::shared;

@@ -3,7 +3,7 @@
 use std::collections::HashMap;
 
 use candle_core::{Device, Tensor};
-use sali_policy::parity::{Tolerances, check_dir, check_dir_with};
+use sali_policy::duet::parity::{Tolerances, check_dir, check_dir_with};
 use sali_policy::{Config, GlocalTextPathNavCMT, Weights};
 
 use crate::common::shared;

@@ -3,7 +3,7 @@
 use candle_core::{DType, Device, Tensor};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use sali_policy::reference::TensorFile;
+use sali_policy::duet::reference::TensorFile;
 use sali_policy::{
     Config, Gamma, GlocalTextPathNavCMT, ImaginationInputs, NavigationInputs, PolicyError, SaliConfig, SaliPolicy,
     TextContext, Weights,
@@ -144,7 +144,7 @@ fn no_imagination_is_duet_on_the_reference_step() {
     let duet = sali.duet().forward_navigation(&text, &inp).expect("duet");
     assert_eq!(bits(&got.navigation.fused_logits), bits(&duet.fused_logits));
     let (diff, pattern) =
-        sali_policy::parity::compare(&got.navigation.fused_logits, step.get("fused_logits").expect("ref"), None)
+        sali_policy::duet::parity::compare(&got.navigation.fused_logits, step.get("fused_logits").expect("ref"), None)
             .expect("cmp");
     assert!(diff <= 1e-5 && pattern == 0, "{diff} {pattern}");
 }

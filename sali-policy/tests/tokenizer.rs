@@ -1,6 +1,6 @@
 //! WordPiece tokenizer on a small hand-made vocab (`tests/data/vocab.txt`, ids = line numbers).
 
-use sali_policy::tokenizer::{BertTokenizer, DUET_MAX_INSTR_LEN};
+use sali_policy::{BertTokenizer, DUET_MAX_INSTR_LEN};
 
 fn vocab() -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/vocab.txt")

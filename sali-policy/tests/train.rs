@@ -7,8 +7,8 @@ use std::path::Path;
 
 use candle_core::backprop::GradStore;
 use candle_core::{DType, Device, Tensor, Var};
+use sali_policy::duet::reference::TensorFile;
 use sali_policy::pretrain::{GlocalTextPathCmtPreTraining, PretrainBatch, Task, cross_entropy, imitation_loss};
-use sali_policy::reference::TensorFile;
 use sali_policy::{Config, GlocalTextPathNavCMT, NavigationInputs, PanoramaInputs, Weights};
 
 use crate::common::shared;
@@ -292,7 +292,7 @@ fn imitation_run(nodes: Nodes) -> Option<Report> {
     let batch = TensorFile::load(&batch_path).expect("il_batch");
     let out_path = dir.join("il_out.safetensors");
     let reference = TensorFile::load(&out_path).expect("il_out");
-    let meta = sali_policy::weights::read_safetensors_metadata(&batch_path).expect("meta");
+    let meta = sali_policy::read_safetensors_metadata(&batch_path).expect("meta");
     let meta: serde_json::Value = serde_json::from_str(&meta["json"]).expect("json");
     let b = meta["batch_size"].as_u64().unwrap() as usize;
     let train_ml = meta["train_ml"].as_f64().unwrap();

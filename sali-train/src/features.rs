@@ -11,8 +11,8 @@ use rayon::prelude::*;
 use sali_env::render::ViewCamera;
 use sali_env::render::{Frame, ViewConfig, view_angles};
 use sali_eval::{BBoxObject, BBoxesFile};
-use sali_policy::features::{FeatureWriter, ObjectRecord};
-use sali_policy::view_encoder::{PixelBox, ViewEncoderPretraining, ViewPixels, views_tensor};
+use sali_policy::{FeatureWriter, ObjectRecord};
+use sali_policy::{PixelBox, ViewEncoderPretraining, ViewPixels, views_tensor};
 
 use crate::error::{Result, TrainError, io_err};
 use crate::view_data::{ViewDataConfig, WorldViews};

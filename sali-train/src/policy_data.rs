@@ -15,9 +15,9 @@ use sali_env::episodes::heading_between;
 use sali_env::render::{NUM_VIEWS, nearest_view, view_angles};
 use sali_eval::{Connectivity, ScanGraph};
 use sali_graph::{STOP_POS_FTS, pos_fts_row};
+use sali_policy::BertTokenizer;
 use sali_policy::FeatureFile;
 use sali_policy::pretrain::{IGNORE_INDEX, PretrainBatch, Task, TaskLabels};
-use sali_policy::tokenizer::BertTokenizer;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, TrainError, io_err};

@@ -19,7 +19,7 @@ use sali_env::semantics::NUM_CLASSES;
 use sali_env::stream::WorldData;
 use sali_env::world::Split;
 use sali_policy::pretrain::IGNORE_INDEX;
-use sali_policy::view_encoder::{ViewEncoderConfig, ViewPixels, ViewTargets, views_tensor};
+use sali_policy::{ViewEncoderConfig, ViewPixels, ViewTargets, views_tensor};
 
 use crate::error::{Result, TrainError};
 

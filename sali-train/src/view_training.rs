@@ -11,7 +11,7 @@ use sali_env::priors::RoomType;
 use sali_env::semantics::NUM_CLASSES;
 use sali_env::world::Split;
 use sali_policy::Weights;
-use sali_policy::view_encoder::{ViewEncoderConfig, ViewEncoderPretraining, parameter_count};
+use sali_policy::{ViewEncoderConfig, ViewEncoderPretraining, parameter_count};
 use serde::{Deserialize, Serialize};
 
 use crate::checkpoint::{Manifest, Provenance, save_tensors};

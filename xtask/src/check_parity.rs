@@ -1,7 +1,7 @@
 //! `cargo xtask check-parity`: run the candle policy on a reference folder recorded from DUET and print
 //! the max abs difference per tensor; exits non-zero above tolerance.
 //!
-//! Two checks, one table: `sali_policy::parity` runs the model on the recorded inputs of every call, and
+//! Two checks, one table: `sali_policy::duet::parity` runs the model on the recorded inputs of every call, and
 //! `sali_agent::replay` replays the folder's `scene.json` through the agent's own driver, with sali-graph
 //! building the navigation inputs from candle's panorama embeddings (rows `closed-loop episode` / `closed-loop
 //! batch`).
@@ -10,7 +10,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use candle_core::Device;
-use sali_policy::parity::{Tolerances, check_dir_with};
+use sali_policy::duet::parity::{Tolerances, check_dir_with};
 use sali_policy::{Config, GlocalTextPathNavCMT};
 
 /// Flags of `check-parity`.

@@ -1,6 +1,6 @@
 //! `cargo xtask convert-duet`: a DUET PyTorch checkpoint to safetensors under the model's key names.
 //!
-//! The logic is `sali_policy::checkpoint::convert`; this only parses flags and prints the summary.
+//! The logic is `sali_policy::duet::checkpoint::convert`; this only parses flags and prints the summary.
 
 use std::path::PathBuf;
 
@@ -36,7 +36,7 @@ pub fn run(args: ConvertDuetArgs) -> anyhow::Result<()> {
             cfg
         }
     };
-    let report = sali_policy::checkpoint::convert(&args.checkpoint, &args.out, &cfg)
+    let report = sali_policy::duet::checkpoint::convert(&args.checkpoint, &args.out, &cfg)
         .with_context(|| format!("converting {}", args.checkpoint.display()))?;
     println!("wrote {} tensors ({} parameters) to {}", report.written, report.parameters, args.out.display());
     if !report.dropped.is_empty() {

@@ -18,7 +18,7 @@ use sali_eval::{
     Annotations, BBoxesFile, Connectivity, EvalConfig, Evaluator, ObjectVisibility, Protocol, Submission,
     SubmissionFormat,
 };
-use sali_policy::tokenizer::BertTokenizer;
+use sali_policy::BertTokenizer;
 use sali_policy::{Config, GlocalTextPathNavCMT};
 
 /// Which memory the agent keeps (the paper's Table 2 rows); only reality runs until imagination lands.
@@ -85,7 +85,7 @@ pub fn run(a: &AgentRun<'_>) -> anyhow::Result<()> {
     };
     let (features, features_label): (Box<dyn FeatureSource>, &str) = match a.features {
         Some(path) => {
-            let file = sali_policy::features::FeatureFile::open(path)
+            let file = sali_policy::FeatureFile::open(path)
                 .with_context(|| format!("opening the feature file {}", path.display()))?;
             file.ensure_feature_size(cfg.image_feat_size)
                 .with_context(|| format!("{} does not fit {}", path.display(), cfg_path.display()))?;

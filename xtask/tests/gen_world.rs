@@ -80,8 +80,8 @@ fn impossible_worlds_exit_2_and_write_nothing() {
 #[test]
 fn the_committed_vocabulary_tokenizes_every_fixture_instruction() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let tokenizer = sali_policy::tokenizer::BertTokenizer::from_vocab_file(&root.join("fixtures/vocab.txt"), 512)
-        .expect("fixtures/vocab.txt");
+    let tokenizer =
+        sali_policy::BertTokenizer::from_vocab_file(&root.join("fixtures/vocab.txt"), 512).expect("fixtures/vocab.txt");
     let mut checked = 0;
     for split in ["train", "val_seen", "val_unseen", "test"] {
         let file = root.join(format!("fixtures/world/r2r/R2R_{split}.json"));

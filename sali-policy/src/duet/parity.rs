@@ -9,9 +9,9 @@ use std::path::{Path, PathBuf};
 use candle_core::{DType, Device, Tensor};
 
 use crate::config::Config;
+use crate::duet::reference::TensorFile;
 use crate::error::{PolicyError, Result};
 use crate::model::{GlocalTextPathNavCMT, NavigationOutputs};
-use crate::reference::TensorFile;
 use crate::weights::Weights;
 
 /// Tolerances of the comparison.

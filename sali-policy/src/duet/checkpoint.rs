@@ -261,33 +261,7 @@ pub fn convert(checkpoint: &Path, out: &Path, cfg: &Config) -> Result<ConvertRep
     let bytes = safetensors::serialize(tensors.iter(), Some(meta))
         .map_err(|e| PolicyError::Safetensors { path: out.to_path_buf(), message: e.to_string() })?;
     // Through a temporary file: a failed conversion leaves a previous `out` whole.
-    write_atomically(out, |w| w.write_all(&bytes))
+    crate::io::write_atomically(out, |w| w.write_all(&bytes))
         .map_err(|source| PolicyError::Io { path: out.to_path_buf(), source })?;
     Ok(ConvertReport { written: tensors.len(), parameters, dropped })
-}
-
-/// Write `path` through a temporary file in the same directory, renamed over it once `write` has succeeded, so
-/// that a failed or interrupted write leaves the previous file whole (and no temporary behind on failure).
-pub fn write_atomically(
-    path: &Path,
-    write: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
-) -> std::io::Result<()> {
-    use std::io::Write;
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    let result = std::fs::File::create(&tmp).and_then(|file| {
-        let mut out = std::io::BufWriter::new(file);
-        write(&mut out)?;
-        out.flush()?;
-        out.into_inner().map_err(std::io::IntoInnerError::into_error)?.sync_all()
-    });
-    let result = result.and_then(|()| std::fs::rename(&tmp, path));
-    if result.is_err() {
-        std::fs::remove_file(&tmp).ok();
-    }
-    result
 }
