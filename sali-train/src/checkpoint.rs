@@ -45,6 +45,26 @@ impl Manifest {
     }
 }
 
+impl Manifest {
+    /// The manifest of a run that wrote `weights` into `dir`: `config` serialised in full, then saved atomically as
+    /// `dir/manifest.json`.
+    pub(crate) fn write_run(
+        dir: &Path,
+        model: impl Into<String>,
+        seed: u64,
+        config: &impl Serialize,
+        provenance: &Provenance,
+        metrics: BTreeMap<String, f64>,
+        weights: &str,
+    ) -> Result<()> {
+        let path = dir.join(crate::view_training::MANIFEST_FILE);
+        let config = serde_json::to_value(config)
+            .map_err(|e| TrainError::Json { path: path.clone(), message: e.to_string() })?;
+        Manifest { model: model.into(), seed, config, provenance: provenance.clone(), metrics, weights: weights.into() }
+            .save(&path)
+    }
+}
+
 /// Read a `manifest.json`.
 pub fn load_manifest(path: &Path) -> Result<Manifest> {
     let bytes = std::fs::read(path).map_err(|e| io_err(path, e))?;

@@ -24,7 +24,7 @@ use crate::imagine_data::{
     StructureBatch, StructureBatches, StructureDataConfig, WaypointBatch, WaypointBatches, WaypointDataConfig,
 };
 use crate::view_data::WorldViews;
-use crate::view_training::{CHECKPOINT_FILE, LOG_FILE, Log, MANIFEST_FILE, progress_bar};
+use crate::view_training::{CHECKPOINT_FILE, LOG_FILE, Log, progress_bar, warmup_linear_decay};
 
 /// Optimiser and learning-rate schedule of one imagination model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -52,12 +52,7 @@ impl Default for Schedule {
 impl Schedule {
     /// Learning rate at step `s` (0-based).
     pub fn lr_at(&self, s: usize) -> f64 {
-        if s < self.warmup_steps {
-            return self.lr * (s + 1) as f64 / self.warmup_steps as f64;
-        }
-        let span = self.steps.saturating_sub(self.warmup_steps).max(1) as f64;
-        let t = ((s - self.warmup_steps) as f64 / span).min(1.0);
-        self.lr * (1.0 - t * (1.0 - self.final_lr_fraction))
+        warmup_linear_decay(self.lr, self.warmup_steps, self.steps, self.final_lr_fraction, s)
     }
 
     fn validate(&self, eval_every: usize, val_pairs: usize) -> Result<()> {
@@ -247,7 +242,7 @@ fn fit(
     schedule: &Schedule,
     eval_every: usize,
     seed: u64,
-    config: serde_json::Value,
+    config: &impl Serialize,
     provenance: &Provenance,
     out: Option<&Path>,
     progress: bool,
@@ -347,27 +342,12 @@ fn fit(
         metrics.insert("initial_val_loss".into(), f64::from(v0));
         metrics.insert("last_train_loss".into(), report.steps.last().map_or(f64::NAN, |r| f64::from(r.loss)));
         metrics.insert("parameters".into(), report.parameters as f64);
-        Manifest {
-            model: model.into(),
-            seed,
-            config,
-            provenance: provenance.clone(),
-            metrics,
-            weights: CHECKPOINT_FILE.into(),
-        }
-        .save(&dir.join(MANIFEST_FILE))?;
+        Manifest::write_run(dir, model, seed, config, provenance, metrics, CHECKPOINT_FILE)?;
         if let Some(log) = log {
             log.finish()?;
         }
     }
     Ok(report)
-}
-
-fn config_json<T: Serialize>(cfg: &T, out: Option<&Path>) -> Result<serde_json::Value> {
-    serde_json::to_value(cfg).map_err(|e| TrainError::Json {
-        path: out.map_or_else(|| MANIFEST_FILE.into(), |d| d.join(MANIFEST_FILE)),
-        message: e.to_string(),
-    })
 }
 
 /// Validation losses and metrics of the inpaint model over fixed batches: the loss and its terms, semantic
@@ -486,7 +466,7 @@ pub fn train_inpaint(
         &cfg.schedule,
         cfg.eval_every,
         cfg.seed,
-        config_json(cfg, out)?,
+        cfg,
         provenance,
         out,
         progress,
@@ -558,7 +538,7 @@ pub fn train_room_type(
         &cfg.schedule,
         cfg.eval_every,
         cfg.seed,
-        config_json(cfg, out)?,
+        cfg,
         provenance,
         out,
         progress,
@@ -698,7 +678,7 @@ pub fn train_waypoint(
         &cfg.schedule,
         cfg.eval_every,
         cfg.seed,
-        config_json(cfg, out)?,
+        cfg,
         provenance,
         out,
         progress,

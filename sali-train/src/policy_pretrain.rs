@@ -20,7 +20,7 @@ use crate::checkpoint::{Manifest, Provenance, save_tensors};
 use crate::error::{Result, TrainError, io_err};
 use crate::policy_data::{PolicyData, PolicyDataConfig};
 use crate::view_data::mix;
-use crate::view_training::{CHECKPOINT_FILE, LOG_FILE, Log, MANIFEST_FILE, progress_bar};
+use crate::view_training::{CHECKPOINT_FILE, LOG_FILE, Log, progress_bar};
 
 /// Everything a policy pre-training run depends on (written into the manifest).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -485,17 +485,8 @@ pub fn pretrain_policy(
             metrics.insert(format!("probe_{t}_loss_before"), f64::from(*before));
             metrics.insert(format!("probe_{t}_loss_after"), f64::from(*after));
         }
-        let config = serde_json::to_value(cfg)
-            .map_err(|e| TrainError::Json { path: dir.join(MANIFEST_FILE), message: e.to_string() })?;
-        Manifest {
-            model: format!("policy-pretrain-{}", cfg.data.task.name()),
-            seed: cfg.seed,
-            config,
-            provenance: provenance.clone(),
-            metrics,
-            weights: CHECKPOINT_FILE.into(),
-        }
-        .save(&dir.join(MANIFEST_FILE))?;
+        let model = format!("policy-pretrain-{}", cfg.data.task.name());
+        Manifest::write_run(dir, model, cfg.seed, cfg, provenance, metrics, CHECKPOINT_FILE)?;
         if let Some(log) = log {
             log.finish()?;
         }

@@ -106,12 +106,7 @@ impl ViewTrainConfig {
 
     /// Learning rate at step `s` (0-based).
     pub fn lr_at(&self, s: usize) -> f64 {
-        if s < self.warmup_steps {
-            return self.lr * (s + 1) as f64 / self.warmup_steps as f64;
-        }
-        let span = self.steps.saturating_sub(self.warmup_steps).max(1) as f64;
-        let t = ((s - self.warmup_steps) as f64 / span).min(1.0);
-        self.lr * (1.0 - t * (1.0 - self.final_lr_fraction))
+        warmup_linear_decay(self.lr, self.warmup_steps, self.steps, self.final_lr_fraction, s)
     }
 
     fn validate(&self) -> Result<()> {
@@ -123,6 +118,17 @@ impl ViewTrainConfig {
         }
         Ok(())
     }
+}
+
+/// Linear warm-up over `warmup_steps` to `lr`, then linear decay to `lr · final_lr_fraction` at step `steps`
+/// (`s` 0-based): the schedule of the view encoder and the imagination models.
+pub(crate) fn warmup_linear_decay(lr: f64, warmup_steps: usize, steps: usize, final_lr_fraction: f64, s: usize) -> f64 {
+    if s < warmup_steps {
+        return lr * (s + 1) as f64 / warmup_steps as f64;
+    }
+    let span = steps.saturating_sub(warmup_steps).max(1) as f64;
+    let t = ((s - warmup_steps) as f64 / span).min(1.0);
+    lr * (1.0 - t * (1.0 - final_lr_fraction))
 }
 
 /// One logged step.
@@ -290,17 +296,7 @@ pub fn train_view_encoder(
             ("encoder_parameters".to_owned(), parameters.0 as f64),
             ("head_parameters".to_owned(), parameters.1 as f64),
         ]);
-        let config = serde_json::to_value(cfg)
-            .map_err(|e| TrainError::Json { path: dir.join(MANIFEST_FILE), message: e.to_string() })?;
-        Manifest {
-            model: "view-encoder".into(),
-            seed: cfg.seed,
-            config,
-            provenance: provenance.clone(),
-            metrics,
-            weights: CHECKPOINT_FILE.into(),
-        }
-        .save(&dir.join(MANIFEST_FILE))?;
+        Manifest::write_run(dir, "view-encoder", cfg.seed, cfg, provenance, metrics, CHECKPOINT_FILE)?;
         if let Some(log) = log {
             log.finish()?;
         }
