@@ -3,7 +3,7 @@
 //! A house is a rectangle tiled by axis-aligned rooms, each of a Matterport region type. Walls stand on the room
 //! boundaries, with door gaps between adjacent rooms; floor at z = 0, ceiling at `ceiling_height`. Objects are boxes
 //! and vertical cylinders. A house serialises to JSON (`houses/<scan>.json`) with everything needed to re-render it.
-//! [`House::generate`] ([`crate::floorplan`]) builds one from a seed.
+//! [`House::generate`] (the private `floorplan` and `furnish` modules) builds one from a seed.
 
 use std::collections::BTreeMap;
 use std::path::Path;

@@ -227,7 +227,7 @@ fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(io)?;
     }
-    crate::io::write_atomically(path, |w| w.write_all(bytes)).map_err(io)
+    sali_io::write_atomically(path, |w| w.write_all(bytes)).map_err(io)
 }
 
 /// Byte range of one tensor inside the mapped file, with its shape.

@@ -30,7 +30,6 @@ mod fusion;
 #[doc(hidden)]
 pub mod fuzzing;
 // Public for the crate's own benches only (its packed-weight kernel timed alone).
-mod io;
 #[doc(hidden)]
 pub mod kernel;
 mod language;
@@ -46,10 +45,10 @@ mod weights;
 pub use config::Config;
 pub use error::{PolicyError, Result};
 pub use features::{FEATURE_VERSION, FeatureFile, FeatureWriter, ObjectFeatures, ObjectRecord, VIEWS_PER_VIEWPOINT};
-pub use io::write_atomically;
 pub use model::{GlocalTextPathNavCMT, NavigationInputs, NavigationOutputs, TextContext};
 pub use panorama::{PanoramaInputs, PanoramaOutputs};
 pub use sali::{Gamma, ImaginationInputs, SaliConfig, SaliOutputs, SaliPolicy};
+pub use sali_io::write_atomically;
 pub use tokenizer::{BertTokenizer, DUET_MAX_INSTR_LEN};
 pub use view_encoder::{
     PixelBox, ViewEncoder, ViewEncoderConfig, ViewEncoderPretraining, ViewPixels, ViewTargets, parameter_count,

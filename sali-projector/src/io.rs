@@ -10,6 +10,9 @@ use crate::error::{ProjectorError, Result};
 use crate::geometry::{PanoPose, PanoSize, is_valid_range};
 use crate::splat::Guidance;
 
+/// Every file this module writes goes through it (a temporary sibling renamed over the target).
+pub use sali_io::write_atomically;
+
 /// Matterport depth PNGs store Euclidean range in 0.25 mm steps: value / 4000 = metres; 0 = no return.
 pub const DEPTH_UNITS_PER_M: f64 = 4000.0;
 
@@ -249,30 +252,4 @@ pub fn write_guidance(dir: impl AsRef<Path>, guidance: &Guidance) -> Result<Vec<
     write_mask_png(&path, size, guidance.valid())?;
     written.push(path);
     Ok(written)
-}
-
-/// Write `path` through a temporary file in the same directory, renamed over it once `write` has succeeded, so
-/// that a failed or interrupted write leaves the previous file whole (and no temporary behind on failure).
-pub fn write_atomically(
-    path: &Path,
-    write: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
-) -> std::io::Result<()> {
-    use std::io::Write;
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    let result = std::fs::File::create(&tmp).and_then(|file| {
-        let mut out = std::io::BufWriter::new(file);
-        write(&mut out)?;
-        out.flush()?;
-        out.into_inner().map_err(std::io::IntoInnerError::into_error)?.sync_all()
-    });
-    let result = result.and_then(|()| std::fs::rename(&tmp, path));
-    if result.is_err() {
-        std::fs::remove_file(&tmp).ok();
-    }
-    result
 }

@@ -443,7 +443,7 @@ fn projection_baseline(batches: &[StructureBatch]) -> Result<BTreeMap<String, f6
 /// Train the structure generator on `world`'s training houses, validating on its val_unseen houses.
 ///
 /// With `out`, writes there (each atomically) the best checkpoint [`CHECKPOINT_FILE`] (the `Inpainter` keys),
-/// [`MANIFEST_FILE`] and the log [`LOG_FILE`]. Same seed and thread count ⇒ same losses.
+/// [`MANIFEST_FILE`](crate::MANIFEST_FILE) and the log [`LOG_FILE`]. Same seed and thread count ⇒ same losses.
 pub fn train_inpaint(
     world: &WorldViews,
     cfg: &InpaintTrainConfig,

@@ -340,7 +340,7 @@ pub struct PolicyPretrainInputs {
 /// checkpoint with the best SAP accuracy on `cfg.val_split`.
 ///
 /// With `out`, writes there (each atomically): [`CHECKPOINT_FILE`] (DUET's pre-training keys: `bert.*` and the
-/// heads), [`MANIFEST_FILE`] and [`LOG_FILE`]. Same seed and thread count ⇒ same losses and bytes. Typed errors:
+/// heads), [`MANIFEST_FILE`](crate::MANIFEST_FILE) and [`LOG_FILE`]. Same seed and thread count ⇒ same losses and bytes. Typed errors:
 /// a feature file whose `D` or class count disagrees with `cfg.model`, a vocabulary larger than
 /// `cfg.model.vocab_size`, a split without episodes.
 pub fn pretrain_policy(

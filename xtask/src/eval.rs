@@ -35,7 +35,7 @@ pub struct EvalArgs {
     #[arg(long, value_enum, default_value_t = crate::eval_agent::Memory::Reality, requires = "world")]
     pub memory: crate::eval_agent::Memory,
     /// Policy folder with config.json, weights.safetensors and optionally vocab.txt (with --world; default
-    /// fixtures/weights/policy-<task>).
+    /// `fixtures/weights/policy-<task>`).
     #[arg(long, requires = "world")]
     pub weights: Option<PathBuf>,
     /// View (and REVERIE object) features of the world, written by `cargo xtask features` (with --world; default:

@@ -261,7 +261,7 @@ pub fn convert(checkpoint: &Path, out: &Path, cfg: &Config) -> Result<ConvertRep
     let bytes = safetensors::serialize(tensors.iter(), Some(meta))
         .map_err(|e| PolicyError::Safetensors { path: out.to_path_buf(), message: e.to_string() })?;
     // Through a temporary file: a failed conversion leaves a previous `out` whole.
-    crate::io::write_atomically(out, |w| w.write_all(&bytes))
+    sali_io::write_atomically(out, |w| w.write_all(&bytes))
         .map_err(|source| PolicyError::Io { path: out.to_path_buf(), source })?;
     Ok(ConvertReport { written: tensors.len(), parameters, dropped })
 }

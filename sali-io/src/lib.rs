@@ -1,4 +1,5 @@
-//! Outputs written whole or not at all.
+//! Files written whole or not at all: every output of the workspace (worlds, weights, feature files, submissions,
+//! pictures) goes through [`write_atomically`], so a failed or interrupted write leaves the previous file intact.
 
 use std::path::Path;
 
@@ -26,4 +27,26 @@ pub fn write_atomically(
         std::fs::remove_file(&tmp).ok();
     }
     result
+}
+
+#[cfg(test)]
+mod tests {
+    use super::write_atomically;
+
+    #[test]
+    fn a_write_that_fails_midway_leaves_the_previous_file_whole() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("out.bin");
+        std::fs::write(&path, b"previous").unwrap();
+        let err = write_atomically(&path, |w| {
+            w.write_all(b"half of the new")?;
+            Err(std::io::Error::other("disk full"))
+        });
+        assert!(err.is_err());
+        assert_eq!(std::fs::read(&path).unwrap(), b"previous");
+        let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(left.len(), 1, "a temporary was left behind: {left:?}");
+        write_atomically(&path, |w| w.write_all(b"new")).unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"new");
+    }
 }
