@@ -35,6 +35,7 @@
 //! ```
 
 mod agent;
+mod controls;
 mod episodes;
 mod error;
 mod features;
@@ -45,7 +46,10 @@ mod rules;
 mod world;
 
 pub use agent::{Agent, AgentConfig, EpisodeResult, ImaginationConfig, submission, submission_json};
-pub use episodes::{Episode, TaskKind, annotation_path, load_episodes, r2r_episodes, reverie_episodes};
+pub use controls::{RandomWalkConfig, random_walk, shuffle_instructions};
+pub use episodes::{
+    Episode, TaskKind, annotation_path, load_episodes, r2r_episodes, reverie_episodes, scoring_annotation_path,
+};
 pub use error::{AgentError, Result};
 pub use features::{
     FeatureSource, FileFeatures, HISTOGRAM_RAW_DIM, HistogramConfig, ObjectFeature, SemanticHistogramFeatures,

@@ -468,13 +468,17 @@ impl World {
             files.push(Path::new("r2r").join(format!("R2R_{}.json", split.name())));
             files.push(Path::new("reverie").join(format!("REVERIE_{}.json", split.name())));
         }
+        files.push(Path::new(TEST_GOALS_DIR).join("R2R_test.json"));
+        files.push(Path::new(TEST_GOALS_DIR).join("REVERIE_test.json"));
         files.push(PathBuf::from("world.json"));
         files.sort();
         files
     }
 
     /// Write the official layout under `dir`: `connectivity/<scan>_connectivity.json` + `scans.txt`,
-    /// `r2r/R2R_<split>.json`, `reverie/REVERIE_<split>.json` + `reverie/BBoxes.json`, `houses/<scan>.json`.
+    /// `r2r/R2R_<split>.json`, `reverie/REVERIE_<split>.json` + `reverie/BBoxes.json`, `houses/<scan>.json`; and
+    /// the test split with its goals under [`TEST_GOALS_DIR`], the copy an evaluation server keeps (agents read
+    /// the released test files; only scoring reads this one).
     pub fn write(&self, dir: &Path) -> Result<()> {
         let json = |v: &dyn erased::Json| v.bytes();
         let mut scans: Vec<&str> = Vec::new();
@@ -496,15 +500,25 @@ impl World {
             )?;
         }
         write_file(&dir.join("reverie").join("BBoxes.json"), &json(&self.bboxes))?;
+        let goals = dir.join(TEST_GOALS_DIR);
+        write_file(&goals.join("R2R_test.json"), &json(&self.r2r.get(&Split::Test).cloned().unwrap_or_default()))?;
+        write_file(
+            &goals.join("REVERIE_test.json"),
+            &json(&self.reverie.get(&Split::Test).cloned().unwrap_or_default()),
+        )?;
         let mut manifest = serde_json::to_vec_pretty(&WorldManifest::of(&self.config)).unwrap_or_default();
         manifest.push(b'\n');
         write_file(&dir.join("world.json"), &manifest)
     }
 }
 
+/// The folder of a world that holds its test split with goals (`R2R_test.json`, `REVERIE_test.json`): what an
+/// evaluation server keeps to score test submissions.
+pub const TEST_GOALS_DIR: &str = "test_goals";
+
 /// The files under `dir` of the kinds a world writes, relative to `dir`, sorted: `world.json`,
 /// `connectivity/{<scan>_connectivity.json, scans.txt}`, `houses/*.json`, `r2r/R2R_*.json`,
-/// `reverie/{REVERIE_*.json, BBoxes.json}`, and temporaries an interrupted write left there. Anything else (a README,
+/// `reverie/{REVERIE_*.json, BBoxes.json}`, `test_goals/{R2R,REVERIE}_test.json`, and temporaries an interrupted write left there. Anything else (a README,
 /// rendered panoramas) is not the world's, and `gen-world` leaves it alone. A missing `dir` owns nothing.
 pub fn owned_files(dir: &Path) -> Result<Vec<PathBuf>> {
     let mut owned = Vec::new();
@@ -530,6 +544,7 @@ pub fn owned_files(dir: &Path) -> Result<Vec<PathBuf>> {
     scan_dir("houses", &|n| n.ends_with(".json"))?;
     scan_dir("r2r", &|n| n.starts_with("R2R_") && n.ends_with(".json"))?;
     scan_dir("reverie", &|n| n == "BBoxes.json" || (n.starts_with("REVERIE_") && n.ends_with(".json")))?;
+    scan_dir(TEST_GOALS_DIR, &|n| n == "R2R_test.json" || n == "REVERIE_test.json")?;
     owned.sort();
     Ok(owned)
 }

@@ -810,3 +810,22 @@ pub fn imitation_loss(step_sums: &[Tensor], train_ml: f64, batch: usize) -> Resu
     let scaled = total.affine(train_ml, 0.0)?;
     Ok(scaled.broadcast_div(&Tensor::new(batch as f32, dev)?)?)
 }
+
+/// The fine-tuning state dict from a pre-training one, as DUET's `vlnbert_init.get_vlnbert_models` derives it:
+/// `bert.*` loses its prefix, the SAP heads (and `og_head`) keep their names, the pre-training-only heads
+/// (`mlm_head`, `image_classifier`, `obj_classifier`) are dropped. Every key the navigation model built from
+/// `cfg` loads must be there with its shape: a missing or mis-shaped key is an error naming it.
+pub fn navigation_weights(pretrained: HashMap<String, Tensor>, cfg: &Config) -> Result<HashMap<String, Tensor>> {
+    let expected = crate::weights::expected_keys(|vb| crate::model::GlocalTextPathNavCMT::load(vb, cfg))?;
+    let mut renamed: HashMap<String, Tensor> =
+        pretrained.into_iter().map(|(k, v)| (k.strip_prefix("bert.").map(str::to_owned).unwrap_or(k), v)).collect();
+    let mut out = HashMap::with_capacity(expected.len());
+    for (key, shape) in expected {
+        let t = renamed.remove(&key).ok_or_else(|| PolicyError::MissingWeight { key: key.clone() })?;
+        if t.dims() != shape.as_slice() {
+            return Err(PolicyError::WeightShape { key, expected: shape, found: t.dims().to_vec() });
+        }
+        out.insert(key, t);
+    }
+    Ok(out)
+}

@@ -16,6 +16,9 @@
 //! * [`PolicyData`] builds DUET's pre-training batches (MLM, MRC, SAP, OG) from a world's annotated paths and its
 //!   feature file; [`pretrain_policy`] pre-trains `sali_policy::pretrain::GlocalTextPathCmtPreTraining` on them
 //!   with DUET's task sampling, optimiser and schedule, keeping the best checkpoint by validation SAP accuracy.
+//! * [`finetune_policy`] fine-tunes the navigation policy as DUET does (DAgger: a teacher and a sampled rollout
+//!   per iteration through `sali-agent`'s own driver, gradients through every step's stored node embeddings),
+//!   keeping the checkpoint with the best SR + SPL of the agent on a validation split ([`PolicyWorld`]).
 //!
 //! Models, their keys and losses live in `sali-policy`; this crate holds data, loops and outputs.
 
@@ -24,8 +27,11 @@ mod error;
 mod features;
 mod imagine_data;
 mod imagine_training;
+mod optim;
 mod policy_data;
+mod policy_finetune;
 mod policy_pretrain;
+mod policy_rollout;
 mod view_data;
 mod view_training;
 
@@ -41,6 +47,10 @@ pub use imagine_training::{
     train_room_type, train_waypoint,
 };
 pub use policy_data::{MlmVocab, PolicyData, PolicyDataConfig};
+pub use policy_finetune::{
+    AgentValidation, FinetuneRecord, POLICY_CONFIG_FILE, POLICY_WEIGHTS_FILE, PolicyFinetuneConfig,
+    PolicyFinetuneInputs, PolicyFinetuneReport, PolicyWorld, finetune_policy, load_pretrained, navigation_model,
+};
 pub use policy_pretrain::{
     PolicyPretrainConfig, PolicyPretrainInputs, PolicyPretrainReport, PolicyStepRecord, SapValidation, pretrain_policy,
 };

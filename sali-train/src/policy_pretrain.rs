@@ -7,7 +7,6 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use candle_core::backprop::GradStore;
 use candle_core::{Device, Tensor, Var};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -18,6 +17,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::checkpoint::{Manifest, Provenance, save_tensors};
 use crate::error::{Result, TrainError, io_err};
+use crate::optim::{AdamW, AdamWConfig, DecayOrder, duet_decays};
 use crate::policy_data::{PolicyData, PolicyDataConfig};
 use crate::view_data::mix;
 use crate::view_training::{CHECKPOINT_FILE, LOG_FILE, Log, progress_bar};
@@ -236,64 +236,6 @@ pub struct PolicyPretrainReport {
     pub best_weights: HashMap<String, Tensor>,
 }
 
-/// DUET's `optim/adamw.AdamW` with bias correction, over named variables.
-struct DuetAdamW {
-    params: Vec<(Var, bool)>,
-    m: Vec<Tensor>,
-    v: Vec<Tensor>,
-    t: i32,
-    betas: (f64, f64),
-    eps: f64,
-    weight_decay: f64,
-}
-
-impl DuetAdamW {
-    fn new(vars: &BTreeMap<String, Var>, cfg: &PolicyPretrainConfig) -> Result<Self> {
-        // DUET's no_decay = ['bias', 'LayerNorm.bias', 'LayerNorm.weight'] matched as substrings.
-        let decays = |k: &str| !["bias", "LayerNorm.bias", "LayerNorm.weight"].iter().any(|n| k.contains(n));
-        let params: Vec<(Var, bool)> = vars.iter().map(|(k, v)| (v.clone(), decays(k))).collect();
-        let zeros = |v: &Var| v.as_tensor().zeros_like();
-        Ok(Self {
-            m: params.iter().map(|(v, _)| zeros(v)).collect::<candle_core::Result<_>>()?,
-            v: params.iter().map(|(v, _)| zeros(v)).collect::<candle_core::Result<_>>()?,
-            params,
-            t: 0,
-            betas: cfg.betas,
-            eps: cfg.eps,
-            weight_decay: cfg.weight_decay,
-        })
-    }
-
-    /// Clip the global norm to `clip` (torch's `clip_grad_norm_`), then one step; parameters without a gradient
-    /// this step are left alone (their gradient is `None` in torch). Returns the norm before clipping.
-    fn step(&mut self, grads: &GradStore, lr: f64, clip: f64) -> Result<f32> {
-        let mut sq = 0f64;
-        for (var, _) in &self.params {
-            if let Some(g) = grads.get(var.as_tensor()) {
-                sq += f64::from(g.sqr()?.sum_all()?.to_scalar::<f32>()?);
-            }
-        }
-        let norm = sq.sqrt();
-        let scale = if norm > clip { clip / (norm + 1e-6) } else { 1.0 };
-        self.t += 1;
-        let (b1, b2) = self.betas;
-        let step_size = lr * (1.0 - b2.powi(self.t)).sqrt() / (1.0 - b1.powi(self.t));
-        for (k, (var, decay)) in self.params.iter().enumerate() {
-            let Some(g) = grads.get(var.as_tensor()) else { continue };
-            let g = g.affine(scale, 0.0)?;
-            self.m[k] = ((&self.m[k] * b1)? + (&g * (1.0 - b1))?)?;
-            self.v[k] = ((&self.v[k] * b2)? + (g.sqr()? * (1.0 - b2))?)?;
-            let denom = (self.v[k].sqrt()? + self.eps)?;
-            let mut p = (var.as_tensor() - (self.m[k].div(&denom)? * step_size)?)?;
-            if *decay && self.weight_decay > 0.0 {
-                p = (&p - (&p * (lr * self.weight_decay))?)?;
-            }
-            var.set(&p)?;
-        }
-        Ok(norm as f32)
-    }
-}
-
 /// SAP accuracy (fused logits vs the global label) and mean loss over fixed batches.
 fn validate_sap(model: &GlocalTextPathCmtPreTraining, batches: &[PretrainBatch]) -> Result<(f32, f32)> {
     let (mut correct, mut labelled, mut loss, mut n) = (0usize, 0usize, 0f64, 0usize);
@@ -388,7 +330,9 @@ pub fn pretrain_policy(
     let weights = Weights::from_vars(vars, &device);
     let model = GlocalTextPathCmtPreTraining::load(weights.root(), &cfg.model, &head_tasks)?;
     weights.ensure_all_used()?;
-    let mut opt = DuetAdamW::new(&sorted, cfg)?;
+    let adamw =
+        AdamWConfig { betas: cfg.betas, eps: cfg.eps, weight_decay: cfg.weight_decay, order: DecayOrder::AfterStep };
+    let mut opt = AdamW::new(&sorted, adamw, duet_decays)?;
     let snapshot = || -> Result<HashMap<String, Tensor>> {
         sorted.iter().map(|(k, v)| Ok((k.clone(), v.as_tensor().copy()?))).collect()
     };

@@ -324,7 +324,7 @@ pub(crate) fn progress_bar(len: usize, show: bool) -> indicatif::ProgressBar {
 }
 
 /// The JSONL log: written to a temporary sibling and renamed into place when the run ends, so a log next to a
-/// checkpoint always belongs to it.
+/// checkpoint always belongs to it. Each line is flushed, so a running job can be followed (`tail -f`).
 pub(crate) struct Log {
     path: std::path::PathBuf,
     tmp: std::path::PathBuf,
@@ -339,7 +339,7 @@ impl Log {
     }
 
     pub(crate) fn line(&mut self, value: &serde_json::Value) -> Result<()> {
-        writeln!(self.file, "{value}").map_err(|e| io_err(&self.tmp, e))
+        writeln!(self.file, "{value}").and_then(|()| self.file.flush()).map_err(|e| io_err(&self.tmp, e))
     }
 
     pub(crate) fn finish(mut self) -> Result<()> {

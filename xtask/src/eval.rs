@@ -45,6 +45,13 @@ pub struct EvalArgs {
     /// Print sali-eval's JSON object instead of the tables (with --world).
     #[arg(long, requires = "world")]
     pub json: bool,
+    /// A control to read the agent's score against (with --world): its episodes with other paths' instructions,
+    /// or a random walk without a model.
+    #[arg(long, value_enum, default_value_t = crate::eval_agent::Control::None, requires = "world")]
+    pub control: crate::eval_agent::Control,
+    /// Seed of the control's draws.
+    #[arg(long, default_value_t = 0, requires = "world")]
+    pub seed: u64,
 }
 
 /// `--task`.
@@ -76,6 +83,8 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
             features: args.features.as_ref().map(|f| root.join(f)).as_deref(),
             out: &root.join(&args.out),
             json: args.json,
+            control: args.control,
+            seed: args.seed,
         });
     }
     let data = root.join(&args.data);

@@ -28,6 +28,17 @@ pub enum Memory {
     Reality,
 }
 
+/// What the run is compared against (`--control`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Control {
+    /// The agent on the episodes as annotated.
+    None,
+    /// The agent on the episodes with the instructions of other paths (seeded by `--seed`): does it read them?
+    ShuffledInstructions,
+    /// No model: 5 moves to random unvisited neighbours (seeded by `--seed`).
+    RandomWalk,
+}
+
 /// What an agent run needs, from the flags.
 #[derive(Debug)]
 pub struct AgentRun<'a> {
@@ -40,11 +51,33 @@ pub struct AgentRun<'a> {
     pub features: Option<&'a Path>,
     pub out: &'a Path,
     pub json: bool,
+    pub control: Control,
+    pub seed: u64,
 }
 
 pub fn run(a: &AgentRun<'_>) -> anyhow::Result<()> {
     let Memory::Reality = a.memory;
-    let episodes = load_episodes(a.world, a.task, a.split)?;
+    let mut episodes = load_episodes(a.world, a.task, a.split)?;
+    if a.control == Control::ShuffledInstructions {
+        episodes = sali_agent::shuffle_instructions(&episodes, a.seed)?;
+    }
+    let connectivity = Connectivity::load_all(&a.world.join("connectivity"))?;
+    let (results, label) = if a.control == Control::RandomWalk {
+        let config = sali_agent::RandomWalkConfig { seed: a.seed, ..Default::default() };
+        (sali_agent::random_walk(&episodes, &connectivity, config)?, format!("random walk ({} moves)", config.hops))
+    } else {
+        run_agent(a, &episodes, &connectivity)?
+    };
+    let label = format!("{} {} {label}", a.task.name(), a.split);
+    score(a, &results, &connectivity, &label)
+}
+
+/// The policy over `episodes`; the results and a label for the table.
+fn run_agent(
+    a: &AgentRun<'_>,
+    episodes: &[sali_agent::Episode],
+    connectivity: &Connectivity,
+) -> anyhow::Result<(Vec<sali_agent::EpisodeResult>, String)> {
     let cfg_path = a.weights.join("config.json");
     let weights_path = a.weights.join("weights.safetensors");
     if !cfg_path.is_file() || !weights_path.is_file() {
@@ -96,7 +129,6 @@ pub fn run(a: &AgentRun<'_>) -> anyhow::Result<()> {
             (Box::new(SemanticHistogramFeatures::new(data.clone(), bboxes, config)?), "histogram features")
         }
     };
-    let connectivity = Connectivity::load_all(&a.world.join("connectivity"))?;
     let scans: Vec<String> = data.scans().map(str::to_owned).collect();
     let source: Arc<dyn ObservationSource> =
         Arc::new(RenderSource::from_world_dir(a.world, &scans, PanoramaConfig { height: 64 }, ViewConfig::default())?);
@@ -104,7 +136,7 @@ pub fn run(a: &AgentRun<'_>) -> anyhow::Result<()> {
         model: &model,
         tokenizer: &tokenizer,
         features: features.as_ref(),
-        connectivity: &connectivity,
+        connectivity,
         source: Some(source),
         config: AgentConfig::default(),
     };
@@ -114,28 +146,41 @@ pub fn run(a: &AgentRun<'_>) -> anyhow::Result<()> {
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     bar.set_message(format!("{} {}", a.task.name(), a.split));
-    let results = agent.run(&episodes, &mut |done| bar.set_position(done as u64))?;
+    let results = agent.run(episodes, &mut |done| bar.set_position(done as u64))?;
     bar.finish_and_clear();
+    let control = if a.control == Control::ShuffledInstructions { ", shuffled instructions" } else { "" };
+    Ok((results, format!("reality ({features_label}{control})")))
+}
 
+/// Write the submission and its records, score the file as written, print and write the metrics.
+fn score(
+    a: &AgentRun<'_>,
+    results: &[sali_agent::EpisodeResult],
+    connectivity: &Connectivity,
+    label: &str,
+) -> anyhow::Result<()> {
     std::fs::create_dir_all(a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let stem = match a.task {
         TaskKind::R2r => format!("submit_{}", a.split),
         TaskKind::Reverie => format!("submit_{}_reverie", a.split),
     };
     let sub_path = a.out.join(format!("{stem}.json"));
-    let submission = sali_agent::submission_json(&results, &connectivity, a.task)?;
+    let submission = sali_agent::submission_json(results, connectivity, a.task)?;
     write(&sub_path, &serde_json::to_string(&submission)?)?;
-    write(&a.out.join(format!("{stem}_records.json")), &serde_json::to_string(&results)?)?;
+    write(&a.out.join(format!("{stem}_records.json")), &serde_json::to_string(results)?)?;
 
     // Score the file as written, as `sali-eval` on its own would.
-    let ann_path = sali_agent::annotation_path(a.world, a.task, a.split);
+    let ann_path = sali_agent::scoring_annotation_path(a.world, a.task, a.split);
     let (ann, vis) = match a.task {
         TaskKind::R2r => (Annotations::load_r2r(&[&ann_path])?, None),
-        TaskKind::Reverie => (Annotations::load_reverie(&[&ann_path])?, Some(ObjectVisibility::load(&bboxes_path)?)),
+        TaskKind::Reverie => (
+            Annotations::load_reverie(&[&ann_path])?,
+            Some(ObjectVisibility::load(&a.world.join("reverie/BBoxes.json"))?),
+        ),
     };
     let sub = Submission::load(&sub_path, SubmissionFormat::Auto)?;
     let config = EvalConfig { protocol: Protocol::Official, allow_jumps: false };
-    let report = Evaluator::new(&connectivity, &ann, vis.as_ref()).evaluate(&sub, &config)?;
+    let report = Evaluator::new(connectivity, &ann, vis.as_ref()).evaluate(&sub, &config)?;
     let subsets = subset_summaries(&report, &ann);
     let json = JsonOutput {
         task: report.task,
@@ -149,8 +194,7 @@ pub fn run(a: &AgentRun<'_>) -> anyhow::Result<()> {
     if a.json {
         println!("{json_text}");
     } else {
-        let label = format!("{} {} reality ({features_label})", a.task.name(), a.split);
-        println!("{}", results_table(&report, &label, Some(&subsets)));
+        println!("{}", results_table(&report, label, Some(&subsets)));
         println!("wrote {} and its metrics to {}", sub_path.display(), a.out.display());
     }
     Ok(())

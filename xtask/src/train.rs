@@ -7,9 +7,10 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use sali_agent::TaskKind;
 use sali_train::{
-    ImagineReport, InpaintTrainConfig, PolicyPretrainConfig, PolicyPretrainInputs, Provenance, RoomTrainConfig,
-    ViewTrainConfig, WaypointTrainConfig, WorldViews, pretrain_policy, train_inpaint, train_room_type,
-    train_view_encoder, train_waypoint,
+    ImagineReport, InpaintTrainConfig, PolicyFinetuneConfig, PolicyFinetuneInputs, PolicyPretrainConfig,
+    PolicyPretrainInputs, Provenance, RoomTrainConfig, ViewTrainConfig, WaypointTrainConfig, WorldViews,
+    finetune_policy, load_pretrained, pretrain_policy, train_inpaint, train_room_type, train_view_encoder,
+    train_waypoint,
 };
 
 /// Flags of `train`.
@@ -33,6 +34,61 @@ pub enum TrainModel {
     Waypoint(ImagineArgs),
     /// DUET's policy pre-training (MLM, MRC, SAP; OG too for REVERIE) on a world's annotated paths and features.
     PolicyPretrain(PolicyPretrainArgs),
+    /// DUET's fine-tuning (DAgger: teacher + sampled rollouts with the SPL expert), from a pre-training run.
+    Policy(PolicyArgs),
+}
+
+/// Flags of `train policy`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct PolicyArgs {
+    /// World directory (from `cargo xtask gen-world`): trains on its train split.
+    #[arg(long)]
+    pub world: PathBuf,
+    /// The world's feature file (`cargo xtask features`).
+    #[arg(long)]
+    pub features: PathBuf,
+    /// R2R or REVERIE.
+    #[arg(long, value_enum)]
+    pub task: PolicyTask,
+    /// A pre-training run's directory (`cargo xtask train policy-pretrain --out DIR`); without it the policy
+    /// starts from a seeded random init of the same sizes.
+    #[arg(long)]
+    pub init: Option<PathBuf>,
+    /// Iterations (each: a teacher and a sampled rollout, one optimiser step).
+    #[arg(long, default_value_t = 1000)]
+    pub iterations: usize,
+    /// Constant learning rate.
+    #[arg(long, default_value_t = 1e-4)]
+    pub lr: f64,
+    /// Episodes per rollout.
+    #[arg(long, default_value_t = 8)]
+    pub batch: usize,
+    /// Seed of minibatch order, sampling and dropout.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output directory (`weights.safetensors`, `config.json`, `vocab.txt`, `manifest.json`,
+    /// `train_log.jsonl`); default `fixtures/weights/policy-<task>`.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Validate (the agent, argmax) every this many iterations.
+    #[arg(long, default_value_t = 100)]
+    pub eval_every: usize,
+    /// Stop after this many minutes of training (validations included), validating there; the manifest records
+    /// the iterations run.
+    #[arg(long)]
+    pub minutes: Option<f64>,
+    /// The split whose SR + SPL picks the best checkpoint.
+    #[arg(long, default_value = "val_unseen")]
+    pub val_split: String,
+    /// Validation episodes (the split's first ones; 0 = all).
+    #[arg(long, default_value_t = 200)]
+    pub val_episodes: usize,
+    /// Splits the best checkpoint is scored on in full at the end.
+    #[arg(long, default_value = "val_unseen,test", value_delimiter = ',')]
+    pub report: Vec<String>,
+    /// The tokenizer's vocabulary.
+    #[arg(long, default_value = "fixtures/vocab.txt")]
+    pub vocab: PathBuf,
 }
 
 /// Flags of `train inpaint`, `train room-type` and `train waypoint`.
@@ -157,6 +213,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         TrainModel::RoomType(a) => imagine("room-type", a),
         TrainModel::Waypoint(a) => imagine("waypoint", a),
         TrainModel::PolicyPretrain(a) => policy_pretrain(a),
+        TrainModel::Policy(a) => policy(a),
     }
 }
 
@@ -246,6 +303,79 @@ fn policy_pretrain(args: &PolicyPretrainArgs) -> anyhow::Result<()> {
         println!("  step {:>6}  val SAP accuracy {:.3}  loss {:.4}", v.step, v.accuracy, v.loss);
     }
     println!("best: step {} val SAP accuracy {:.3}; wrote {}", report.best.step, report.best.accuracy, display(&out));
+    Ok(())
+}
+
+fn policy(args: &PolicyArgs) -> anyhow::Result<()> {
+    let task = match args.task {
+        PolicyTask::R2r => TaskKind::R2r,
+        PolicyTask::Reverie => TaskKind::Reverie,
+    };
+    let model = match &args.init {
+        Some(dir) => load_pretrained(dir).with_context(|| format!("reading the pre-training run {}", dir.display()))?.0,
+        None => {
+            let inputs = PolicyPretrainInputs {
+                world: args.world.clone(),
+                features: args.features.clone(),
+                vocab: args.vocab.clone(),
+            };
+            PolicyPretrainConfig::for_inputs(task, &inputs).context("sizing the model to the inputs")?.model
+        }
+    };
+    let cfg = PolicyFinetuneConfig {
+        iterations: args.iterations,
+        lr: args.lr,
+        batch_size: args.batch,
+        seed: args.seed,
+        eval_every: args.eval_every,
+        max_seconds: args.minutes.map(|m| m * 60.0),
+        val_split: args.val_split.clone(),
+        val_episodes: args.val_episodes,
+        report_splits: args.report.clone(),
+        ..PolicyFinetuneConfig::small(task, model)
+    };
+    let inputs = PolicyFinetuneInputs {
+        world: args.world.clone(),
+        features: args.features.clone(),
+        vocab: args.vocab.clone(),
+        init: args.init.clone(),
+    };
+    let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("fixtures/weights/policy-{}", task.name())));
+    let provenance = Provenance { command: command_line(), commit: commit(), world: args.world.clone() };
+    let start = std::time::Instant::now();
+    let report = finetune_policy(&inputs, &cfg, &provenance, Some(&out), std::io::stderr().is_terminal())
+        .context("fine-tuning the policy")?;
+    println!(
+        "policy fine-tuning ({}): {} parameters, {} iterations in {:.1} s ({:.2} s per iteration, validations excluded)",
+        task.name(),
+        report.parameters,
+        report.iterations.len(),
+        start.elapsed().as_secs_f64(),
+        report.seconds_per_iteration
+    );
+    for v in &report.validation {
+        let rgs = v.rgs.map(|r| format!("  RGS {r:.3}")).unwrap_or_default();
+        println!(
+            "  iteration {:>6}  {} SR {:.3}  SPL {:.3}  NE {:.2} m{rgs}",
+            v.iteration, cfg.val_split, v.sr, v.spl, v.ne
+        );
+    }
+    println!(
+        "best: iteration {} (SR + SPL {:.3}); wrote {}",
+        report.best.iteration,
+        report.best.score(),
+        display(&out)
+    );
+    for (split, s) in &report.splits {
+        let rgs = match (s.rgs, s.rgspl) {
+            (Some(r), Some(p)) => format!("  RGS {r:.3}  RGSPL {p:.3}"),
+            _ => String::new(),
+        };
+        println!(
+            "  {split:<10} n {:>5}  SR {:.3}  SPL {:.3}  NE {:.2} m  OSR {:.3}{rgs}",
+            s.n, s.sr, s.spl, s.ne, s.osr
+        );
+    }
     Ok(())
 }
 
