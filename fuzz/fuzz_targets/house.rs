@@ -3,7 +3,7 @@
 use std::path::Path;
 
 use libfuzzer_sys::fuzz_target;
-use sali_env::house::House;
+use sali_env::House;
 
 fuzz_target!(|data: &[u8]| {
     if let Ok(house) = House::from_json_bytes(Path::new("fuzz.json"), data) {

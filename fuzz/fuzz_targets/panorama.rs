@@ -5,13 +5,13 @@ use std::path::Path;
 use std::sync::OnceLock;
 
 use libfuzzer_sys::fuzz_target;
-use sali_env::observe::panorama_from_png_bytes;
+use sali_env::panorama_from_png_bytes;
 
 /// Valid 8 x 4 RGB, depth, semantic and instance PNGs.
 fn valid() -> &'static [Vec<u8>; 4] {
     static VALID: OnceLock<[Vec<u8>; 4]> = OnceLock::new();
     VALID.get_or_init(|| {
-        let frame = sali_env::render::Frame {
+        let frame = sali_env::Frame {
             height: 4,
             width: 8,
             rgb: vec![7; 96],
@@ -20,7 +20,7 @@ fn valid() -> &'static [Vec<u8>; 4] {
             instance: vec![3; 32],
         };
         let dir = std::env::temp_dir().join(format!("sali-fuzz-pano-{}", std::process::id()));
-        sali_env::observe::write_panorama_pngs(&frame, &dir, "s", "v").expect("writes");
+        sali_env::write_panorama_pngs(&frame, &dir, "s", "v").expect("writes");
         let read = |kind: &str| std::fs::read(dir.join("s").join(format!("v_{kind}.png"))).expect("reads");
         [read("rgb"), read("depth"), read("semantic"), read("instance")]
     })

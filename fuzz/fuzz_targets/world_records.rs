@@ -1,4 +1,4 @@
-//! Connectivity records with every field, as the world reader (`sali_env::stream::WorldData::from_dir`) reads them,
+//! Connectivity records with every field, as the world reader (`sali_env::WorldData::from_dir`) reads them,
 //! then the graph built from them.
 #![no_main]
 use std::path::Path;

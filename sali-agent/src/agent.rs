@@ -3,8 +3,7 @@
 
 use std::sync::Arc;
 
-use sali_env::episodes::heading_between;
-use sali_env::observe::ObservationSource;
+use sali_env::{ObservationSource, heading_between};
 use sali_eval::{Connectivity, SubmissionItem};
 use sali_graph::{ExportConfig, MemoryConfig};
 use sali_policy::BertTokenizer;

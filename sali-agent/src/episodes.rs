@@ -103,13 +103,13 @@ pub fn annotation_path(world: &Path, task: TaskKind, split: &str) -> std::path::
 }
 
 /// The annotations a split is scored against: [`annotation_path`], except for `test` where the world keeps its
-/// evaluation-server copy with goals (`sali_env::world::TEST_GOALS_DIR`; the released test file has none).
+/// evaluation-server copy with goals (`sali_env::TEST_GOALS_DIR`; the released test file has none).
 pub fn scoring_annotation_path(world: &Path, task: TaskKind, split: &str) -> std::path::PathBuf {
     let released = annotation_path(world, task, split);
     if split == "test"
         && let Some(name) = released.file_name()
     {
-        let goals = world.join(sali_env::world::TEST_GOALS_DIR).join(name);
+        let goals = world.join(sali_env::TEST_GOALS_DIR).join(name);
         if goals.is_file() {
             return goals;
         }

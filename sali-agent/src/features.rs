@@ -10,8 +10,7 @@ use std::sync::{Arc, Mutex};
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use sali_env::render::{Frame, NUM_VIEWS, ViewConfig, view_angles};
-use sali_env::stream::WorldData;
+use sali_env::{Frame, NUM_VIEWS, ViewConfig, WorldData, view_angles};
 use sali_eval::BBoxesFile;
 use sali_policy::FeatureFile;
 

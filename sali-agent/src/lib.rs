@@ -14,14 +14,14 @@
 //! ```no_run
 //! use std::sync::Arc;
 //! use sali_agent::{Agent, AgentConfig, HistogramConfig, SemanticHistogramFeatures, TaskKind, load_episodes};
-//! use sali_env::observe::{ObservationSource, RenderSource};
+//! use sali_env::{ObservationSource, RenderSource};
 //! use sali_policy::{BertTokenizer, Config, GlocalTextPathNavCMT, Weights};
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
 //! let dir = std::path::Path::new("fixtures/world");
 //! let cfg = Config { vocab_size: 1000, max_position_embeddings: 256, image_feat_size: 64, ..Config::tiny() };
 //! let model = GlocalTextPathNavCMT::load(Weights::random(1, 0.02, &candle_core::Device::Cpu).root(), &cfg)?;
 //! let tokenizer = BertTokenizer::from_vocab_file("fixtures/vocab.txt".as_ref(), 200)?;
-//! let data = Arc::new(sali_env::stream::WorldData::from_dir(dir)?);
+//! let data = Arc::new(sali_env::WorldData::from_dir(dir)?);
 //! let features = SemanticHistogramFeatures::new(data.clone(), None, HistogramConfig::default())?;
 //! let scans: Vec<String> = data.scans().map(str::to_owned).collect();
 //! let source: Arc<dyn ObservationSource> =

@@ -4,7 +4,7 @@
 use std::collections::BTreeSet;
 
 use candle_core::{DType, Device, Tensor, WithDType};
-use sali_env::render::{NUM_VIEWS, view_angles};
+use sali_env::{NUM_VIEWS, view_angles};
 use sali_graph::{HostTensor, PolicyInputs, StepPanorama};
 use sali_policy::BertTokenizer;
 use sali_policy::{GlocalTextPathNavCMT, NavigationInputs, PanoramaInputs, TextContext};

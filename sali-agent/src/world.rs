@@ -2,9 +2,7 @@
 
 use std::sync::Arc;
 
-use sali_env::observe::ObservationSource;
-use sali_env::render::{Frame, nearest_view, view_angles};
-use sali_env::simulator::Simulator;
+use sali_env::{Frame, ObservationSource, Simulator, nearest_view, view_angles};
 use sali_eval::{Connectivity, ScanGraph};
 use sali_graph::{Candidate, Observation};
 

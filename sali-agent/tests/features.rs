@@ -4,7 +4,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 use sali_agent::{AgentError, FeatureSource, HISTOGRAM_RAW_DIM, HistogramConfig, SemanticHistogramFeatures};
-use sali_env::stream::WorldData;
+use sali_env::WorldData;
 
 fn data() -> Arc<WorldData> {
     Arc::new(WorldData::from_dir(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/world")).expect("world"))

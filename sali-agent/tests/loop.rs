@@ -8,9 +8,7 @@ use sali_agent::{
     Agent, AgentConfig, AgentError, EndRule, Episode, EpisodeResult, FeatureSource, Feedback, HistogramConfig,
     SemanticHistogramFeatures, TaskKind, ViewpointFeatures, load_episodes, submission_json,
 };
-use sali_env::observe::{ObservationSource, RenderSource};
-use sali_env::render::{PanoramaConfig, ViewConfig};
-use sali_env::stream::WorldData;
+use sali_env::{ObservationSource, PanoramaConfig, RenderSource, ViewConfig, WorldData};
 use sali_eval::{
     Annotations, BBoxesFile, Connectivity, EvalConfig, Evaluator, ObjectVisibility, Protocol, Submission,
     SubmissionFormat,

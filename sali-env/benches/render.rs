@@ -3,9 +3,7 @@
 //! `CARGO_TARGET_DIR=target-env cargo bench -p sali-env --bench render`
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use sali_env::house::{House, HouseConfig};
-use sali_env::navgraph::{GraphConfig, NavGraph};
-use sali_env::render::{PanoramaConfig, Scene, ViewConfig};
+use sali_env::{GraphConfig, House, HouseConfig, NavGraph, PanoramaConfig, Scene, ViewConfig};
 
 fn render(c: &mut Criterion) {
     let house = House::generate("BenchScan01", 3, &HouseConfig::default()).expect("house");

@@ -1,8 +1,8 @@
 //! Door-adjacency statistics of generated houses alone (no graphs, no episodes), to see how the generator's settings
 //! shape the floor plans: `cargo run --release -p sali-env --example floorplan_stats -- matterport 200 [type_temperature [door_noise]]`.
 
-use sali_env::house::{House, HouseConfig};
 use sali_env::plan_stats::{AdjacencyStats, cooccurrence, cooccurrence_markdown};
+use sali_env::{House, HouseConfig};
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();

@@ -4,8 +4,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use sali_env::observe::{ObservationSource, RenderSource, write_panorama_pngs};
-use sali_env::render::{PanoramaConfig, ViewConfig};
+use sali_env::{ObservationSource, PanoramaConfig, RenderSource, ViewConfig, write_panorama_pngs};
 
 fn main() -> anyhow::Result<()> {
     let mut args = std::env::args().skip(1);

@@ -3,9 +3,7 @@
 
 use std::time::Instant;
 
-use sali_env::house::{House, HouseConfig};
-use sali_env::navgraph::{GraphConfig, NavGraph};
-use sali_env::render::{PanoramaConfig, Scene};
+use sali_env::{GraphConfig, House, HouseConfig, NavGraph, PanoramaConfig, Scene};
 
 /// User + system CPU seconds of this process (Linux `/proc/self/stat`, clock ticks of 10 ms).
 fn cpu_seconds() -> f64 {

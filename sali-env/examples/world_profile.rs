@@ -10,11 +10,10 @@ use std::time::Instant;
 use clap::Parser;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use sali_env::bboxes::{BBoxConfig, viewpoint_bboxes};
-use sali_env::episodes::{EpisodeConfig, EpisodeCounts, PathSampler, house_episodes};
-use sali_env::house::{House, HouseConfig};
-use sali_env::navgraph::{GraphConfig, NavGraph};
-use sali_env::render::Scene;
+use sali_env::{
+    BBoxConfig, EpisodeConfig, EpisodeCounts, GraphConfig, House, HouseConfig, NavGraph, PathSampler, Scene,
+    house_episodes, viewpoint_bboxes,
+};
 
 #[derive(Debug, Parser)]
 struct Cli {
@@ -39,7 +38,7 @@ struct Cli {
 
 fn time_world(cli: &Cli, houses: usize, house: HouseConfig) -> anyhow::Result<()> {
     let train = houses * 72 / 100;
-    let config = sali_env::world::WorldConfig {
+    let config = sali_env::WorldConfig {
         train_houses: train,
         val_unseen_houses: (houses - train) / 2,
         test_houses: houses - train - (houses - train) / 2,
@@ -47,10 +46,10 @@ fn time_world(cli: &Cli, houses: usize, house: HouseConfig) -> anyhow::Result<()
         val_seen_paths_per_house: 3,
         reverie_per_house: cli.reverie,
         house,
-        ..sali_env::world::WorldConfig::default()
+        ..sali_env::WorldConfig::default()
     };
     let started = Instant::now();
-    let world = sali_env::world::World::generate(&config)?;
+    let world = sali_env::World::generate(&config)?;
     let viewpoints: usize = world.houses.iter().map(|h| h.graph.viewpoints.len()).sum();
     let r2r: usize = world.r2r.values().map(Vec::len).sum();
     let reverie: usize = world.reverie.values().map(Vec::len).sum();

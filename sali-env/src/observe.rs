@@ -11,7 +11,7 @@ use sali_eval::ViewpointRecord;
 
 use crate::error::{EnvError, Result};
 use crate::house::House;
-use crate::render::{Frame, NUM_VIEWS, PanoramaConfig, Scene, ViewConfig, direction, view_angles};
+use crate::render::{Frame, NUM_VIEWS, PanoramaConfig, Scene, ViewConfig, direction_in_world, view_angles};
 
 /// Depth PNG unit: 0.25 mm, as Matterport's depth images.
 pub const DEPTH_UNITS_PER_METRE: f64 = 4000.0;
@@ -274,7 +274,7 @@ pub fn views_from_panorama(panorama: &Frame, config: &ViewConfig) -> Vec<Frame> 
     (0..NUM_VIEWS)
         .map(|index| {
             let (heading, elevation) = view_angles(index);
-            let forward = direction(heading, elevation);
+            let forward = direction_in_world(heading, elevation);
             let right = [heading.cos(), -heading.sin(), 0.0];
             let up = [-heading.sin() * elevation.sin(), -heading.cos() * elevation.sin(), elevation.cos()];
             let mut frame = Frame {

@@ -92,7 +92,7 @@ pub struct PosedFrame {
 
 /// A viewpoint an imagination module must predict, with its graph distance from the current viewpoint.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Target {
+pub struct ImaginationTarget {
     /// The panorama there; the pose's heading is that of the straight move from the current viewpoint.
     pub view: PosedFrame,
     /// Fewest graph edges from the current viewpoint (1 or 2).
@@ -110,10 +110,10 @@ pub struct ImaginationSample {
     /// (fewer near the start of a path).
     pub history: Vec<PosedFrame>,
     /// The next viewpoint on the path.
-    pub next: Target,
+    pub next: ImaginationTarget,
     /// Every viewpoint one or two graph steps from the current one, except those in the history (already seen),
     /// nearest first (by hops, then distance, then id); capped by [`ImaginationConfig::max_neighbours`].
-    pub neighbours: Vec<Target>,
+    pub neighbours: Vec<ImaginationTarget>,
 }
 
 /// Where the paths of imagination samples come from.
@@ -486,8 +486,8 @@ fn assemble(plan: &Plan<'_>, frames: &Frames<'_>) -> Result<ImaginationSample> {
         })?;
         Ok(PosedFrame { viewpoint: graph.id(node).to_owned(), pose, frame })
     };
-    let target = |&(node, pose, hops, distance): &(u32, Pose, usize, f64)| -> Result<Target> {
-        Ok(Target { view: posed(node, pose)?, hops, distance })
+    let target = |&(node, pose, hops, distance): &(u32, Pose, usize, f64)| -> Result<ImaginationTarget> {
+        Ok(ImaginationTarget { view: posed(node, pose)?, hops, distance })
     };
     Ok(ImaginationSample {
         scan: plan.scan.to_owned(),

@@ -8,8 +8,8 @@ use std::path::Path;
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use sali_env::episodes::{EpisodeConfig, InstructionWriter, SampledPath, Style};
 use sali_env::language::{basic_tokens, punctuation, vocab_txt, vocabulary};
+use sali_env::{EpisodeConfig, InstructionWriter, SampledPath, Style};
 use sali_eval::subsets::count_terms;
 
 /// Every R2R path of the small world with many instructions per style written for it (several seeds).

@@ -2,12 +2,12 @@
 
 mod common;
 
-use sali_env::EnvError;
-use sali_env::house::{House, Object, Rect, Room, Shape};
-use sali_env::observe::panorama_pixel;
 use sali_env::priors::RoomType;
-use sali_env::render::{NUM_VIEWS, PanoramaConfig, Scene, ViewConfig, direction, nearest_view, view_angles};
 use sali_env::semantics::class;
+use sali_env::{
+    EnvError, House, NUM_VIEWS, Object, PanoramaConfig, Rect, Room, Scene, Shape, ViewConfig, direction_in_world,
+    nearest_view, panorama_pixel, view_angles,
+};
 
 /// One 4 × 6 m room, walls 0.1 m thick (inner faces at x = 0.05, 3.95 and y = 0.05, 5.95), ceiling 2.5 m, and a
 /// sofa (instance 7) against the south wall: x ∈ [1.5, 2.5], y ∈ [0.05, 0.95], z ∈ [0, 0.9].
@@ -108,7 +108,7 @@ fn views_agree_with_the_panorama() {
     let (mut same, mut total, mut close) = (0usize, 0usize, 0usize);
     for (index, view) in views.iter().enumerate() {
         let (heading, elevation) = view_angles(index);
-        let forward = direction(heading, elevation);
+        let forward = direction_in_world(heading, elevation);
         let right = [heading.cos(), -heading.sin(), 0.0];
         let up = [-heading.sin() * elevation.sin(), -heading.cos() * elevation.sin(), elevation.cos()];
         for y in 0..config.height {

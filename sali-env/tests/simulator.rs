@@ -2,11 +2,10 @@
 
 mod common;
 
-use sali_env::EnvError;
-use sali_env::observe::{DiskSource, ObservationSource, RenderSource, write_panorama_pngs};
-use sali_env::render::{PanoramaConfig, ViewConfig, nearest_view};
-use sali_env::simulator::{ObservationConfig, Simulator};
-use sali_env::world::Split;
+use sali_env::{
+    DiskSource, EnvError, ObservationConfig, ObservationSource, PanoramaConfig, RenderSource, Simulator, Split,
+    ViewConfig, nearest_view, write_panorama_pngs,
+};
 use sali_eval::{Connectivity, ScanGraph};
 
 fn simulator() -> Simulator<RenderSource> {

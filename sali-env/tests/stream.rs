@@ -4,11 +4,10 @@ mod common;
 
 use std::collections::BTreeSet;
 
-use sali_env::EnvError;
-use sali_env::episodes::heading_between;
-use sali_env::render::{PanoramaConfig, ViewConfig};
-use sali_env::stream::{ImaginationConfig, ImaginationSample, ImaginationSamples, PathSource, WorldData};
-use sali_env::world::Split;
+use sali_env::{
+    EnvError, ImaginationConfig, ImaginationSample, ImaginationSamples, PanoramaConfig, PathSource, Split, ViewConfig,
+    WorldData, heading_between,
+};
 
 fn data() -> &'static WorldData {
     static DATA: std::sync::OnceLock<WorldData> = std::sync::OnceLock::new();

@@ -5,10 +5,8 @@ mod common;
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use sali_env::episodes::Style;
-use sali_env::house::object_names;
 use sali_env::priors::RoomType;
-use sali_env::world::{Split, World};
+use sali_env::{Split, Style, World, object_names};
 use sali_eval::subsets::{Subset, classify};
 use sali_eval::{
     Annotations, Connectivity, EvalConfig, Evaluator, ObjectVisibility, Protocol, Submission, SubmissionItem,
@@ -182,7 +180,7 @@ fn the_path_check_catches_a_far_room_or_object() {
     for ep in &world.r2r[&Split::Train] {
         let h = world.house(&ep.scan).unwrap();
         let positions = common::path_positions(world, &ep.scan, &ep.path);
-        let far = |rect: &sali_env::house::Rect| positions.iter().all(|p| rect.distance_to([p[0], p[1]]) > 10.0);
+        let far = |rect: &sali_env::Rect| positions.iter().all(|p| rect.distance_to([p[0], p[1]]) > 10.0);
         // A room type absent from the house or 10 m away from the path, said through each of its synonyms.
         if let Some(room) =
             RoomType::ALL.into_iter().find(|&t| h.house.rooms.iter().filter(|r| r.room_type == t).all(|r| far(&r.rect)))
@@ -264,7 +262,7 @@ fn splits_use_the_right_houses() {
 #[test]
 fn committed_fixture_world_regenerates_byte_for_byte() {
     let fixture = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../fixtures/world"));
-    let manifest = sali_env::world::WorldManifest::load(&fixture.join("world.json")).unwrap();
+    let manifest = sali_env::WorldManifest::load(&fixture.join("world.json")).unwrap();
     let out = tempfile::tempdir().unwrap();
     World::generate(&manifest.config()).unwrap().write(out.path()).unwrap();
     let (ours, committed) = (files(out.path()), files(fixture));
@@ -309,7 +307,7 @@ fn bboxes_list_near_objects_with_consistent_boxes() {
 #[test]
 fn empty_or_impossible_worlds_are_refused() {
     use sali_env::EnvError;
-    use sali_env::world::WorldConfig;
+    use sali_env::WorldConfig;
     let nothing = WorldConfig { train_houses: 0, val_unseen_houses: 0, test_houses: 0, ..common::small_config(1) };
     let err = World::generate(&nothing).unwrap_err();
     assert!(matches!(&err, EnvError::InvalidConfig { message } if message.contains("0 houses")), "{err}");
@@ -327,7 +325,7 @@ fn empty_or_impossible_worlds_are_refused() {
 
 #[test]
 fn presets_round_trip_through_the_manifest() {
-    use sali_env::world::{Preset, WorldConfig, WorldManifest};
+    use sali_env::{Preset, WorldConfig, WorldManifest};
     for preset in Preset::ALL {
         let config = WorldConfig { seed: 5, ..WorldConfig::preset(preset) };
         assert_eq!(WorldManifest::of(&config).config(), config);

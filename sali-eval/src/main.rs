@@ -133,9 +133,8 @@ fn run(cli: Cli) -> Result<(), EvalError> {
     stdout.write_all(out.as_bytes()).map_err(|e| EvalError::Io { path: "<stdout>".into(), source: e })
 }
 
-/// Write to a temporary sibling and rename, so an existing file is replaced whole or not at all.
+/// The workspace's one atomic writer: an existing file is replaced whole or not at all.
 fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), EvalError> {
-    let tmp = path.with_extension("tmp-sali-eval");
-    std::fs::write(&tmp, bytes).map_err(|e| EvalError::Io { path: tmp.clone(), source: e })?;
-    std::fs::rename(&tmp, path).map_err(|e| EvalError::Io { path: path.to_owned(), source: e })
+    sali_io::write_atomically(path, |w| w.write_all(bytes))
+        .map_err(|e| EvalError::Io { path: path.to_owned(), source: e })
 }

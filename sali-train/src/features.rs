@@ -8,8 +8,7 @@ use std::path::Path;
 
 use candle_core::Device;
 use rayon::prelude::*;
-use sali_env::render::ViewCamera;
-use sali_env::render::{Frame, ViewConfig, view_angles};
+use sali_env::{Frame, ViewCamera, ViewConfig, view_angles};
 use sali_eval::{BBoxObject, BBoxesFile};
 use sali_policy::{FeatureWriter, ObjectRecord};
 use sali_policy::{PixelBox, ViewEncoderPretraining, ViewPixels, views_tensor};

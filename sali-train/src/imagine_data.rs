@@ -1,6 +1,6 @@
 //! Training pairs for the structure (inpaint) and room-type models, rendered on demand from a world.
 //!
-//! A pair comes from `sali_env::stream::ImaginationSamples` (the last K real panoramas along an R2R path and the
+//! A pair comes from `sali_env::ImaginationSamples` (the last K real panoramas along an R2R path and the
 //! next viewpoint): the history frames are splatted into the next viewpoint's world-aligned pose by
 //! `sali_projector` (the guidance the models see at inference), and the target is the panorama rendered there.
 //! Training pairs are augmented by `sali_imagine::augment` (band masking, pixel drops, the same roll on input
@@ -11,9 +11,7 @@ use std::sync::Arc;
 use candle_core::{Device, Tensor};
 use nalgebra::Point3;
 use rayon::prelude::*;
-use sali_env::render::{Frame, PanoramaConfig};
-use sali_env::stream::{ImaginationConfig, ImaginationSamples, PathSource, PosedFrame};
-use sali_env::world::Split;
+use sali_env::{Frame, ImaginationConfig, ImaginationSamples, PanoramaConfig, PathSource, PosedFrame, Split};
 use sali_imagine::{AugmentConfig, InpaintConfig, Structure, augment, structure_input, structure_targets};
 use sali_projector::{FrameKind, History, PanoFrame, PanoPose, PanoSize, Splatter, Threads};
 use serde::{Deserialize, Serialize};
@@ -362,7 +360,7 @@ impl<'a> WaypointBatches<'a> {
             .map(|&(n, _)| {
                 let there = graph.position(n);
                 let distance = (there[0] - here[0]).hypot(there[1] - here[1]);
-                (sali_env::episodes::heading_between(here, there), distance)
+                (sali_env::heading_between(here, there), distance)
             })
             .collect();
         let viewpoint = graph.id(*node).to_owned();

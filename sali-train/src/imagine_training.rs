@@ -8,9 +8,9 @@ use std::time::Instant;
 
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarMap};
+use sali_env::Split;
 use sali_env::priors::RoomType;
 use sali_env::semantics::NUM_CLASSES;
-use sali_env::world::Split;
 use sali_imagine::{
     ANGLE_BINS, AugmentConfig, DEPTH_SCALE_M, DIST_BINS, InpaintConfig, Inpainter, NmsConfig, RoomConfig,
     RoomTypeModel, WaypointConfig, WaypointModel, heatmap_to_waypoints, inpaint_loss, parameter_count, room_loss,

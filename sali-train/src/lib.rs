@@ -7,7 +7,7 @@
 //! * [`train_view_encoder`] pre-trains `sali_policy::ViewEncoderPretraining` with candle autograd and AdamW,
 //!   keeping the checkpoint with the best validation loss (val_unseen houses), with a JSONL log, a progress bar
 //!   and a manifest (seed, config, command, commit, metrics); outputs appear atomically.
-//! * [`StructureBatches`] turns `sali_env::stream::ImaginationSamples` into seeded pairs for the imagination
+//! * [`StructureBatches`] turns `sali_env::ImaginationSamples` into seeded pairs for the imagination
 //!   models (history splatted into the next viewpoint, augmented; the panorama there and its room as targets);
 //!   [`WaypointBatches`] pairs a viewpoint's RGB-D panorama with CWP's heatmap of its graph neighbours;
 //!   [`train_inpaint`], [`train_room_type`] and [`train_waypoint`] train `sali-imagine`'s models the same way.

@@ -245,8 +245,9 @@ impl Navigator for GradNavigator<'_> {
                 .iter()
                 .zip(&inputs.gmap_img_embeds.data[range])
                 .map(|(a, b)| (a - b).abs())
-                .fold(0f32, f32::max);
-            if !(worst <= MIRROR_ATOL) {
+                // NaN anywhere must fail the check (`f32::max` would drop it).
+                .fold(0f32, |m, d| if m.is_nan() || d.is_nan() { f32::NAN } else { m.max(d) });
+            if worst.is_nan() || worst > MIRROR_ATOL {
                 return Err(sali_agent::AgentError::ModelOutput {
                     what: "training node embeddings",
                     reason: format!("sample {i} at step {t}: mirror differs from the memory by {worst}"),

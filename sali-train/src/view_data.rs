@@ -1,6 +1,6 @@
 //! Views and their free targets, rendered on demand from a world: the data of view-encoder pre-training.
 //!
-//! Views are resampled from a rendered equirectangular panorama (`sali_env::observe::views_from_panorama`), the
+//! Views are resampled from a rendered equirectangular panorama (`sali_env::views_from_panorama`), the
 //! way views of an imagined panorama are made, so the encoder sees real and imagined views alike. Targets come
 //! from the same rays: the semantic histogram from the mpcat40 ids, objects in view from the instance ids (their
 //! fine-grained names), the room type from the house's room containing the viewpoint.
@@ -12,12 +12,8 @@ use candle_core::{Device, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
-use sali_env::House;
-use sali_env::observe::views_from_panorama;
-use sali_env::render::{Frame, NUM_VIEWS, PanoramaConfig, ViewConfig};
 use sali_env::semantics::NUM_CLASSES;
-use sali_env::stream::WorldData;
-use sali_env::world::Split;
+use sali_env::{Frame, House, NUM_VIEWS, PanoramaConfig, Split, ViewConfig, WorldData, views_from_panorama};
 use sali_policy::pretrain::IGNORE_INDEX;
 use sali_policy::{ViewEncoderConfig, ViewPixels, ViewTargets, views_tensor};
 
@@ -47,7 +43,7 @@ impl WorldViews {
 
     /// From already loaded parts (the houses of every scan of `data`).
     pub fn from_parts(data: WorldData, houses: BTreeMap<String, House>) -> Self {
-        let object_names = sali_env::house::object_names();
+        let object_names = sali_env::object_names();
         let index: HashMap<&str, usize> = object_names.iter().enumerate().map(|(i, &n)| (n, i)).collect();
         let instance_class = houses
             .iter()

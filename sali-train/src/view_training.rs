@@ -7,9 +7,9 @@ use std::path::Path;
 
 use candle_core::{Device, Tensor, Var};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use sali_env::Split;
 use sali_env::priors::RoomType;
 use sali_env::semantics::NUM_CLASSES;
-use sali_env::world::Split;
 use sali_policy::Weights;
 use sali_policy::{ViewEncoderConfig, ViewEncoderPretraining, parameter_count};
 use serde::{Deserialize, Serialize};
@@ -53,7 +53,7 @@ pub struct ViewTrainConfig {
 impl Default for ViewTrainConfig {
     fn default() -> Self {
         let encoder = ViewEncoderConfig {
-            num_object_classes: sali_env::house::object_names().len(),
+            num_object_classes: sali_env::object_names().len(),
             num_semantic_classes: NUM_CLASSES,
             num_room_types: RoomType::ALL.len(),
             ..ViewEncoderConfig::default()

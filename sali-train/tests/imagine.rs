@@ -5,9 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use candle_core::Device;
-use sali_env::render::PanoramaConfig;
-use sali_env::stream::{ImaginationConfig, ImaginationSamples, PathSource};
-use sali_env::world::Split;
+use sali_env::{ImaginationConfig, ImaginationSamples, PanoramaConfig, PathSource, Split};
 use sali_imagine::{Inpainter, safetensors_vb, tensors_vb};
 use sali_train::{
     CHECKPOINT_FILE, InpaintTrainConfig, LOG_FILE, MANIFEST_FILE, Provenance, RoomTrainConfig, StructureBatches,

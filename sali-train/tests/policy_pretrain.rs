@@ -5,15 +5,12 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use rand::{RngExt, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use sali_agent::TaskKind;
-use sali_env::render::view_angles;
 use sali_policy::pretrain::{GlocalTextPathCmtPreTraining, Task, TaskLabels};
-use sali_policy::{FeatureFile, FeatureWriter, ObjectRecord, PolicyError, Weights};
+use sali_policy::{FeatureFile, PolicyError, Weights};
 use sali_train::{
     CHECKPOINT_FILE, LOG_FILE, MANIFEST_FILE, MlmVocab, PolicyData, PolicyDataConfig, PolicyPretrainConfig,
-    PolicyPretrainInputs, Provenance, TrainError, load_manifest, pretrain_policy, read_bboxes,
+    PolicyPretrainInputs, Provenance, TrainError, load_manifest, pretrain_policy,
 };
 
 mod common;

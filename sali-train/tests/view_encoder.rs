@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use candle_core::Device;
-use sali_env::world::Split;
+use sali_env::Split;
 use sali_policy::{FeatureFile, ViewEncoderPretraining, Weights};
 use sali_train::{
     CHECKPOINT_FILE, FeatureConfig, LOG_FILE, MANIFEST_FILE, Provenance, ViewBatches, ViewTrainConfig, WorldViews,
@@ -80,7 +80,7 @@ fn toy_training_lowers_the_loss_and_repeats_by_seed() {
     let bboxes = read_bboxes(&world_dir()).unwrap().expect("the fixture has BBoxes.json");
     // Small crop views keep the test quick (the renderer runs unoptimised in tests).
     let fcfg = FeatureConfig {
-        crop_view: sali_env::render::ViewConfig { width: 32, height: 24, vfov_degrees: 60.0 },
+        crop_view: sali_env::ViewConfig { width: 32, height: 24, vfov_degrees: 60.0 },
         ..FeatureConfig::new(cfg.data.clone())
     };
     let (writer, stats) = extract_features(&world, Some(&bboxes), &model, &fcfg, false).unwrap();

@@ -10,9 +10,7 @@ use sali_agent::{
     Agent, AgentConfig, FeatureSource, FileFeatures, HistogramConfig, SemanticHistogramFeatures, TaskKind,
     load_episodes,
 };
-use sali_env::observe::{ObservationSource, RenderSource};
-use sali_env::render::{PanoramaConfig, ViewConfig};
-use sali_env::stream::WorldData;
+use sali_env::{ObservationSource, PanoramaConfig, RenderSource, ViewConfig, WorldData};
 use sali_eval::report::{JsonOutput, results_table, subset_summaries};
 use sali_eval::{
     Annotations, BBoxesFile, Connectivity, EvalConfig, Evaluator, ObjectVisibility, Protocol, Submission,

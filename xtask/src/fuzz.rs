@@ -179,7 +179,7 @@ fn seed(target: &str, root: &Path, corpus: &Path) -> anyhow::Result<()> {
         }
         "png" | "panorama" => {
             let tmp = std::env::temp_dir().join(format!("sali-fuzz-seed-{}", std::process::id()));
-            let frame = sali_env::render::Frame {
+            let frame = sali_env::Frame {
                 height: 4,
                 width: 8,
                 rgb: (0..96).map(|i| (i * 7 % 251) as u8).collect(),
@@ -187,7 +187,7 @@ fn seed(target: &str, root: &Path, corpus: &Path) -> anyhow::Result<()> {
                 semantic: (0..32).map(|i| (i % 41) as u8).collect(),
                 instance: (0..32).collect(),
             };
-            sali_env::observe::write_panorama_pngs(&frame, &tmp, "s", "v")?;
+            sali_env::write_panorama_pngs(&frame, &tmp, "s", "v")?;
             for (k, kind) in ["rgb", "depth", "semantic", "instance"].into_iter().enumerate() {
                 let bytes = std::fs::read(tmp.join("s").join(format!("v_{kind}.png")))?;
                 let prefix = (target == "panorama").then_some(k as u8);

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, bail};
-use sali_env::world::{Preset, World, WorldConfig, owned_files};
+use sali_env::{Preset, World, WorldConfig, owned_files};
 
 /// Flags of `gen-world`. Sizes left out take the preset's.
 #[derive(Debug, Clone, clap::Args)]

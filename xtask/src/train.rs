@@ -223,27 +223,27 @@ fn imagine(model: &str, args: &ImagineArgs) -> anyhow::Result<()> {
     let provenance = Provenance { command: command_line(), commit: commit(), world: args.world.clone() };
     let bar = std::io::stderr().is_terminal();
     let start = std::time::Instant::now();
-    let report: ImagineReport = if model == "inpaint" {
-        let mut cfg = InpaintTrainConfig { seed: args.seed, eval_every: args.eval_every, ..Default::default() };
-        cfg.schedule.steps = args.steps;
-        cfg.data.batch = args.batch.unwrap_or(cfg.data.batch);
-        cfg.data.height = args.height.unwrap_or(cfg.data.height);
-        cfg.model.height = cfg.data.height;
-        train_inpaint(&world, &cfg, &provenance, Some(&out), bar).context("training the inpaint model")?
-    } else if model == "waypoint" {
-        let mut cfg = WaypointTrainConfig { seed: args.seed, eval_every: args.eval_every, ..Default::default() };
-        cfg.schedule.steps = args.steps;
-        cfg.data.batch = args.batch.unwrap_or(cfg.data.batch);
-        cfg.data.height = args.height.unwrap_or(cfg.data.height);
-        cfg.model.height = cfg.data.height;
-        train_waypoint(&world, &cfg, &provenance, Some(&out), bar).context("training the waypoint model")?
-    } else {
-        let mut cfg = RoomTrainConfig { seed: args.seed, eval_every: args.eval_every, ..Default::default() };
-        cfg.schedule.steps = args.steps;
-        cfg.data.batch = args.batch.unwrap_or(cfg.data.batch);
-        cfg.data.height = args.height.unwrap_or(cfg.data.height);
-        cfg.model.height = cfg.data.height;
-        train_room_type(&world, &cfg, &provenance, Some(&out), bar).context("training the room-type model")?
+    // The three configs share these field names (sali-train's imagine loops), not a trait: one macro sets them.
+    macro_rules! with_flags {
+        ($cfg:ty) => {{
+            let mut cfg = <$cfg>::default();
+            cfg.seed = args.seed;
+            cfg.eval_every = args.eval_every;
+            cfg.schedule.steps = args.steps;
+            cfg.data.batch = args.batch.unwrap_or(cfg.data.batch);
+            cfg.data.height = args.height.unwrap_or(cfg.data.height);
+            cfg.model.height = cfg.data.height;
+            cfg
+        }};
+    }
+    let out_dir = Some(out.as_path());
+    let report: ImagineReport = match model {
+        "inpaint" => train_inpaint(&world, &with_flags!(InpaintTrainConfig), &provenance, out_dir, bar)
+            .context("training the inpaint model")?,
+        "waypoint" => train_waypoint(&world, &with_flags!(WaypointTrainConfig), &provenance, out_dir, bar)
+            .context("training the waypoint model")?,
+        _ => train_room_type(&world, &with_flags!(RoomTrainConfig), &provenance, out_dir, bar)
+            .context("training the room-type model")?,
     };
     let secs = start.elapsed().as_secs_f64();
     println!(

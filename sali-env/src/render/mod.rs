@@ -23,7 +23,7 @@ use shading::*;
 use trace::*;
 use view::check_camera;
 pub(crate) use view::check_view_config;
-pub use view::{NUM_VIEWS, ViewCamera, direction, nearest_view, view_angles};
+pub use view::{NUM_VIEWS, ViewCamera, direction_in_world, nearest_view, view_angles};
 
 use crate::error::{EnvError, Result};
 use crate::house::{House, Shape};
@@ -53,7 +53,7 @@ pub struct Frame {
 }
 
 impl Frame {
-    fn from_samples(height: usize, width: usize, samples: Vec<Sample>) -> Self {
+    fn from_samples(height: usize, width: usize, samples: Vec<RaySample>) -> Self {
         let mut frame = Frame {
             height,
             width,
@@ -110,7 +110,7 @@ impl Default for ViewConfig {
 
 /// What one ray returns.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Sample {
+pub struct RaySample {
     /// Ray length to the hit, metres (0 = no hit).
     pub depth: f32,
     /// mpcat40 id.
@@ -305,7 +305,7 @@ impl Scene {
         let origin = to_f32_3(camera_in_world);
         let (w, h) = (config.width, config.height);
         let camera = ViewCamera::new(heading, elevation, config);
-        let rows: Vec<Vec<Sample>> =
+        let rows: Vec<Vec<RaySample>> =
             (0..h).into_par_iter().map(|y| (0..w).map(|x| self.trace(origin, camera.ray(x, y))).collect()).collect();
         Ok(Frame::from_samples(h, w, rows.into_iter().flatten().collect()))
     }

@@ -68,7 +68,7 @@ impl Scene {
         best_t: f32,
         best: Option<(usize, [f32; 3])>,
         t_plane: f32,
-    ) -> Sample {
+    ) -> RaySample {
         let point = [origin[0] + best_t * dir[0], origin[1] + best_t * dir[1], origin[2] + best_t * dir[2]];
         let (category, instance, albedo, texture, normal) = match best {
             Some((p, n)) => {
@@ -94,10 +94,10 @@ impl Scene {
                     (class::CEILING, 0, [0.92, 0.92, 0.9], Texture::Ceiling, [0.0, 0.0, -1.0])
                 }
             }
-            None => return Sample { depth: 0.0, semantic: class::VOID, instance: 0, rgb: [0; 3] },
+            None => return RaySample { depth: 0.0, semantic: class::VOID, instance: 0, rgb: [0; 3] },
         };
         let rgb = self.shade(point, dir, normal, albedo, texture, best_t);
-        Sample { depth: best_t, semantic: category, instance, rgb }
+        RaySample { depth: best_t, semantic: category, instance, rgb }
     }
 
     pub(super) fn shade(

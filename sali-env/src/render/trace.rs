@@ -152,7 +152,7 @@ impl Scene {
     }
 
     /// Cast one ray from `origin` along the unit vector `dir` (world frame).
-    pub fn trace(&self, origin: [f32; 3], dir: [f32; 3]) -> Sample {
+    pub fn trace(&self, origin: [f32; 3], dir: [f32; 3]) -> RaySample {
         let (best_t, best, t_plane) = self.nearest(origin, dir, f32::INFINITY);
         self.finish(origin, dir, best_t, best, t_plane)
     }
@@ -273,7 +273,7 @@ impl Scene {
     }
 
     /// One panorama pixel: polar angle with sine `sp` and cosine `cp`, on the column with horizontal direction `hdir`.
-    pub(super) fn column_pixel(&self, origin: [f32; 3], hdir: [f32; 2], sp: f32, cp: f32, spans: &[Span]) -> Sample {
+    pub(super) fn column_pixel(&self, origin: [f32; 3], hdir: [f32; 2], sp: f32, cp: f32, spans: &[Span]) -> RaySample {
         let dir = [sp * hdir[0], sp * hdir[1], cp];
         // Height gained per metre of horizontal travel.
         let slope = cp / sp;

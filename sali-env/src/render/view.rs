@@ -22,7 +22,7 @@ pub fn nearest_view(heading: f64, elevation: f64) -> usize {
 }
 
 /// Unit direction of (heading, elevation) in the world frame.
-pub fn direction(heading: f64, elevation: f64) -> [f64; 3] {
+pub fn direction_in_world(heading: f64, elevation: f64) -> [f64; 3] {
     [elevation.cos() * heading.sin(), elevation.cos() * heading.cos(), elevation.sin()]
 }
 
@@ -48,7 +48,7 @@ impl ViewCamera {
     pub fn new(heading: f64, elevation: f64, config: &ViewConfig) -> Self {
         let h = config.height;
         Self {
-            forward: direction(heading, elevation),
+            forward: direction_in_world(heading, elevation),
             right: [heading.cos(), -heading.sin(), 0.0],
             up: [-heading.sin() * elevation.sin(), -heading.cos() * elevation.sin(), elevation.cos()],
             focal: (h as f64 / 2.0) / (config.vfov_degrees.to_radians() / 2.0).tan(),

@@ -3,7 +3,7 @@
 
 use std::sync::OnceLock;
 
-use sali_env::world::{World, WorldConfig};
+use sali_env::{House, World, WorldConfig, object_names};
 
 #[allow(unused_imports)]
 pub use sali_testkit::{shared as shared_file, shared_dir};
@@ -28,7 +28,6 @@ pub fn small_world() -> &'static World {
     WORLD.get_or_init(|| World::generate(&small_config(7)).expect("small world"))
 }
 
-use sali_env::house::{House, object_names};
 use sali_env::language::{object_words, room_words};
 use sali_env::priors::RoomType;
 
@@ -69,7 +68,7 @@ pub fn mentions(text: &str) -> (Vec<RoomType>, Vec<&'static str>) {
 /// What an instruction names that is neither on the path nor within 3 m of it: a room type none of whose rooms holds
 /// a path viewpoint or lies within 3 m of one, an object name no instance of which has its footprint within 3 m.
 pub fn off_path(house: &House, positions: &[[f64; 3]], text: &str) -> Vec<String> {
-    let near = |rect: &sali_env::house::Rect| positions.iter().any(|p| rect.distance_to([p[0], p[1]]) <= 3.0);
+    let near = |rect: &sali_env::Rect| positions.iter().any(|p| rect.distance_to([p[0], p[1]]) <= 3.0);
     let (rooms, objects) = mentions(text);
     let mut out = Vec::new();
     for room in rooms {

@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use sali_env::render::view_angles;
+use sali_env::view_angles;
 use sali_policy::{FeatureWriter, ObjectRecord};
 use sali_train::{MlmVocab, read_bboxes};
 
