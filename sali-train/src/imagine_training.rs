@@ -19,12 +19,12 @@ use sali_imagine::{
 use serde::{Deserialize, Serialize};
 
 use crate::checkpoint::{Manifest, Provenance, save_tensors};
-use crate::error::{Result, TrainError, io_err};
+use crate::error::{Result, TrainError};
 use crate::imagine_data::{
     StructureBatch, StructureBatches, StructureDataConfig, WaypointBatch, WaypointBatches, WaypointDataConfig,
 };
 use crate::view_data::WorldViews;
-use crate::view_training::{CHECKPOINT_FILE, LOG_FILE, Log, progress_bar, warmup_linear_decay};
+use crate::view_training::{CHECKPOINT_FILE, Log, copy_vars, progress_bar, warmup_linear_decay};
 
 /// Optimiser and learning-rate schedule of one imagination model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -260,16 +260,8 @@ fn fit(
         ..ParamsAdamW::default()
     };
     let mut opt = AdamW::new(sorted.values().cloned().collect(), params)?;
-    let snapshot = || -> Result<HashMap<String, Tensor>> {
-        sorted.iter().map(|(k, v)| Ok((k.clone(), v.as_tensor().copy()?))).collect()
-    };
-    let mut log = match out {
-        Some(dir) => {
-            std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
-            Some(Log::new(&dir.join(LOG_FILE))?)
-        }
-        None => None,
-    };
+    let snapshot = || copy_vars(&sorted);
+    let mut log = Log::in_dir(out)?;
     let val_line = |step: usize, loss: f32, metrics: &BTreeMap<String, f64>| {
         let mut v = serde_json::json!({"kind": "val", "step": step, "loss": loss});
         for (k, m) in metrics {
@@ -443,7 +435,7 @@ fn projection_baseline(batches: &[StructureBatch]) -> Result<BTreeMap<String, f6
 /// Train the structure generator on `world`'s training houses, validating on its val_unseen houses.
 ///
 /// With `out`, writes there (each atomically) the best checkpoint [`CHECKPOINT_FILE`] (the `Inpainter` keys),
-/// [`MANIFEST_FILE`](crate::MANIFEST_FILE) and the log [`LOG_FILE`]. Same seed and thread count ⇒ same losses.
+/// [`MANIFEST_FILE`](crate::MANIFEST_FILE) and the log [`LOG_FILE`](crate::LOG_FILE). Same seed and thread count ⇒ same losses.
 pub fn train_inpaint(
     world: &WorldViews,
     cfg: &InpaintTrainConfig,

@@ -24,7 +24,7 @@ use crate::error::{Result, TrainError, io_err};
 use crate::optim::{AdamW, AdamWConfig, DecayOrder};
 use crate::policy_rollout::GradNavigator;
 use crate::view_data::mix;
-use crate::view_training::{LOG_FILE, Log, MANIFEST_FILE, progress_bar};
+use crate::view_training::{Log, MANIFEST_FILE, copy_vars, progress_bar};
 
 /// The navigation weights file of a fine-tuned policy (what `cargo xtask eval --weights DIR` reads).
 pub const POLICY_WEIGHTS_FILE: &str = "weights.safetensors";
@@ -305,7 +305,7 @@ impl PolicyWorld {
 /// best SR + SPL on `cfg.val_split`.
 ///
 /// With `out`, writes there (each atomically): [`POLICY_WEIGHTS_FILE`] (navigation keys), [`POLICY_CONFIG_FILE`],
-/// `vocab.txt` (what `cargo xtask eval --weights` reads), [`MANIFEST_FILE`] and [`LOG_FILE`]. Same seed and
+/// `vocab.txt` (what `cargo xtask eval --weights` reads), [`MANIFEST_FILE`] and [`LOG_FILE`](crate::LOG_FILE). Same seed and
 /// thread count ⇒ same losses.
 pub fn finetune_policy(
     inputs: &PolicyFinetuneInputs,
@@ -351,17 +351,9 @@ pub fn finetune_policy(
     let adamw =
         AdamWConfig { betas: cfg.betas, eps: cfg.eps, weight_decay: cfg.weight_decay, order: DecayOrder::BeforeStep };
     let mut opt = AdamW::new(&sorted, adamw, |_| true)?;
-    let snapshot = || -> Result<HashMap<String, Tensor>> {
-        sorted.iter().map(|(k, v)| Ok((k.clone(), v.as_tensor().copy()?))).collect()
-    };
+    let snapshot = || copy_vars(&sorted);
 
-    let mut log = match out {
-        Some(dir) => {
-            std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
-            Some(Log::new(&dir.join(LOG_FILE))?)
-        }
-        None => None,
-    };
+    let mut log = Log::in_dir(out)?;
     // Validation runs a copy of the weights on the inference backend (no autograd graph to build).
     let validate = |iteration: usize, log: &mut Option<Log>| -> Result<AgentValidation> {
         let eval_model = navigation_model(snapshot()?, &cfg.model)?;

@@ -16,11 +16,11 @@ use sali_policy::{Config, FeatureFile, Weights};
 use serde::{Deserialize, Serialize};
 
 use crate::checkpoint::{Manifest, Provenance, save_tensors};
-use crate::error::{Result, TrainError, io_err};
+use crate::error::{Result, TrainError};
 use crate::optim::{AdamW, AdamWConfig, DecayOrder, duet_decays};
 use crate::policy_data::{PolicyData, PolicyDataConfig};
 use crate::view_data::mix;
-use crate::view_training::{CHECKPOINT_FILE, LOG_FILE, Log, progress_bar};
+use crate::view_training::{CHECKPOINT_FILE, Log, copy_vars, progress_bar};
 
 /// Everything a policy pre-training run depends on (written into the manifest).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -282,7 +282,7 @@ pub struct PolicyPretrainInputs {
 /// checkpoint with the best SAP accuracy on `cfg.val_split`.
 ///
 /// With `out`, writes there (each atomically): [`CHECKPOINT_FILE`] (DUET's pre-training keys: `bert.*` and the
-/// heads), [`MANIFEST_FILE`](crate::MANIFEST_FILE) and [`LOG_FILE`]. Same seed and thread count ⇒ same losses and bytes. Typed errors:
+/// heads), [`MANIFEST_FILE`](crate::MANIFEST_FILE) and [`LOG_FILE`](crate::LOG_FILE). Same seed and thread count ⇒ same losses and bytes. Typed errors:
 /// a feature file whose `D` or class count disagrees with `cfg.model`, a vocabulary larger than
 /// `cfg.model.vocab_size`, a split without episodes.
 pub fn pretrain_policy(
@@ -333,9 +333,7 @@ pub fn pretrain_policy(
     let adamw =
         AdamWConfig { betas: cfg.betas, eps: cfg.eps, weight_decay: cfg.weight_decay, order: DecayOrder::AfterStep };
     let mut opt = AdamW::new(&sorted, adamw, duet_decays)?;
-    let snapshot = || -> Result<HashMap<String, Tensor>> {
-        sorted.iter().map(|(k, v)| Ok((k.clone(), v.as_tensor().copy()?))).collect()
-    };
+    let snapshot = || copy_vars(&sorted);
 
     let val_set = val.fixed_batches(Task::Sap, cfg.val_episodes)?;
     let probes: Vec<(Task, Vec<PretrainBatch>)> =
@@ -345,13 +343,7 @@ pub fn pretrain_policy(
         probe_losses.insert(t.name().to_owned(), (mean_loss(&model, b)?, f32::NAN));
     }
 
-    let mut log = match out {
-        Some(dir) => {
-            std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
-            Some(Log::new(&dir.join(LOG_FILE))?)
-        }
-        None => None,
-    };
+    let mut log = Log::in_dir(out)?;
     let bar = progress_bar(cfg.steps, progress);
     let (acc0, loss0) = validate_sap(&model, &val_set)?;
     let mut validation = vec![SapValidation { step: 0, accuracy: acc0, loss: loss0 }];

@@ -219,16 +219,8 @@ pub fn train_view_encoder(
     let params = ParamsAdamW { lr: cfg.lr_at(0), weight_decay: cfg.weight_decay, ..ParamsAdamW::default() };
     let mut opt = AdamW::new(sorted.values().cloned().collect(), params)?;
 
-    let snapshot = || -> Result<HashMap<String, Tensor>> {
-        sorted.iter().map(|(k, v)| Ok((k.clone(), v.as_tensor().copy()?))).collect()
-    };
-    let mut log = match out {
-        Some(dir) => {
-            std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
-            Some(Log::new(&dir.join(LOG_FILE))?)
-        }
-        None => None,
-    };
+    let snapshot = || copy_vars(&sorted);
+    let mut log = Log::in_dir(out)?;
     let bar = progress_bar(cfg.steps, progress);
 
     let (v0, parts0, acc0) = evaluate(&model, &val_set)?;
@@ -323,6 +315,11 @@ pub(crate) fn progress_bar(len: usize, show: bool) -> indicatif::ProgressBar {
     bar
 }
 
+/// A copy of every variable's current value (a checkpoint in memory).
+pub(crate) fn copy_vars(vars: &BTreeMap<String, Var>) -> Result<HashMap<String, Tensor>> {
+    vars.iter().map(|(k, v)| Ok((k.clone(), v.as_tensor().copy()?))).collect()
+}
+
 /// The JSONL log: written to a temporary sibling and renamed into place when the run ends, so a log next to a
 /// checkpoint always belongs to it. Each line is flushed, so a running job can be followed (`tail -f`).
 pub(crate) struct Log {
@@ -332,6 +329,13 @@ pub(crate) struct Log {
 }
 
 impl Log {
+    /// The run's [`LOG_FILE`] in `out` (created), or no log when the run writes nothing.
+    pub(crate) fn in_dir(out: Option<&Path>) -> Result<Option<Self>> {
+        let Some(dir) = out else { return Ok(None) };
+        std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
+        Self::new(&dir.join(LOG_FILE)).map(Some)
+    }
+
     pub(crate) fn new(path: &Path) -> Result<Self> {
         let tmp = path.with_extension(format!("jsonl.tmp-{}", std::process::id()));
         let file = std::fs::File::create(&tmp).map_err(|e| io_err(&tmp, e))?;
