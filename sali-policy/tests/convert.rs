@@ -142,8 +142,8 @@ fn a_write_that_fails_midway_leaves_the_previous_file_whole() {
 
 #[test]
 fn fuzz_regressions_of_the_checkpoint_reader_are_typed_errors() {
-    // Every input that once crashed `fuzz/` target `checkpoint` (e.g. a persistent storage id with 4 fields, on which
-    // candle's pickle reader indexed past the tuple).
+    // Every input that once crashed `fuzz/` target `checkpoint`: a persistent storage id with 4 fields, on which
+    // candle's pickle reader indexed past the tuple; a LONG1 of 9 bytes, on which it shifted past 64 bits.
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../fuzz/regressions/checkpoint");
     let mut seen = 0;
     for entry in std::fs::read_dir(&dir).expect("fuzz/regressions/checkpoint") {

@@ -71,9 +71,17 @@ pub fn read_state_dict(path: &Path) -> Result<Vec<(String, Tensor)>> {
     let dir_name = std::path::PathBuf::from(pkl_name.trim_end_matches(".pkl"));
     let obj = {
         let entry = zip.by_name(&pkl_name).map_err(|e| ckpt_err(path, e.to_string()))?;
-        let mut reader = std::io::BufReader::new(entry);
+        let mut pickle = Vec::new();
+        entry
+            .take(MAX_PICKLE_BYTES + 1)
+            .read_to_end(&mut pickle)
+            .map_err(|e| ckpt_err(path, format!("reading {pkl_name}: {e}")))?;
+        if pickle.len() as u64 > MAX_PICKLE_BYTES {
+            return Err(ckpt_err(path, format!("{pkl_name} is larger than {MAX_PICKLE_BYTES} bytes")));
+        }
+        check_pickle(&pickle).map_err(|m| ckpt_err(path, format!("pickle: {m}")))?;
         let mut stack = Stack::empty();
-        stack.read_loop(&mut reader).map_err(|e| ckpt_err(path, format!("pickle: {e}")))?;
+        stack.read_loop(&mut std::io::Cursor::new(&pickle)).map_err(|e| ckpt_err(path, format!("pickle: {e}")))?;
         stack.finalize().map_err(|e| ckpt_err(path, format!("pickle: {e}")))?
     };
     // Fine-tuned: {'vln_bert': {'state_dict': ..}}; plain: {'state_dict': ..}; pre-training: flat.
@@ -110,6 +118,71 @@ pub fn read_state_dict(path: &Path) -> Result<Vec<(String, Tensor)>> {
             Ok((info.name, t))
         })
         .collect()
+}
+
+/// A state dict's pickle is tens of kilobytes (the tensors live in separate archive entries); more is refused.
+const MAX_PICKLE_BYTES: u64 = 64 << 20;
+
+/// Walk the opcodes candle's pickle reader knows, with its argument layouts, and refuse what it would panic on or
+/// over-allocate for: a `LONG1` of more than 8 bytes (candle shifts past 64 bits) and a string length beyond the
+/// bytes left (candle allocates the claimed length first). An opcode candle does not know ends the walk: candle
+/// itself reports it.
+fn check_pickle(bytes: &[u8]) -> std::result::Result<(), String> {
+    let mut at = 0usize;
+    let take = |at: &mut usize, n: usize| -> std::result::Result<&[u8], String> {
+        let end = at.checked_add(n).filter(|&e| e <= bytes.len()).ok_or_else(|| format!("truncated at byte {at}"))?;
+        let s = &bytes[*at..end];
+        *at = end;
+        Ok(s)
+    };
+    while at < bytes.len() {
+        let op = bytes[at];
+        let pos = at;
+        at += 1;
+        match op {
+            b'.' => return Ok(()),
+            // PROTO, BINPUT, BINGET, BININT1 / LONG_BINPUT, LONG_BINGET, BININT / BININT2 / BINFLOAT.
+            0x80 | b'q' | b'h' | b'K' => {
+                take(&mut at, 1)?;
+            }
+            b'r' | b'j' | b'J' => {
+                take(&mut at, 4)?;
+            }
+            b'M' => {
+                take(&mut at, 2)?;
+            }
+            b'G' => {
+                take(&mut at, 8)?;
+            }
+            // GLOBAL: module and name, each up to a newline.
+            b'c' => {
+                for _ in 0..2 {
+                    let rest = &bytes[at..];
+                    let n = rest
+                        .iter()
+                        .position(|&b| b == b'\n')
+                        .ok_or_else(|| format!("GLOBAL at byte {pos}: no newline"))?;
+                    at += n + 1;
+                }
+            }
+            b'X' => {
+                let len = take(&mut at, 4)?;
+                let len = u32::from_le_bytes([len[0], len[1], len[2], len[3]]) as usize;
+                take(&mut at, len).map_err(|_| format!("BINUNICODE at byte {pos} claims {len} bytes"))?;
+            }
+            0x8a => {
+                let n = take(&mut at, 1)?[0] as usize;
+                if n > 8 {
+                    return Err(format!("LONG1 at byte {pos} has {n} bytes (at most 8 fit an i64)"));
+                }
+                take(&mut at, n)?;
+            }
+            b')' | b'R' | b'(' | b't' | b'Q' | 0x85 | 0x86 | 0x87 | 0x88 | 0x89 | b'N' | b's' | b'u' | b'}' | b'd'
+            | b'b' | 0x81 | b']' | b'a' | b'e' => {}
+            _ => return Ok(()),
+        }
+    }
+    Ok(())
 }
 
 /// Whether candle's `Object::into_tensor_info` can take `v` apart without indexing past a tuple: it removes fixed
