@@ -110,3 +110,42 @@ fn missing_split_and_unfitting_weights_are_clear_errors() {
     let out = eval(&[&base[..], &["--task", "reverie", "--out", tmp.path().to_str().expect("utf8")]].concat());
     assert_eq!(out.status.code(), Some(2));
 }
+
+/// The controls: a random walk needs no weights and scores below the annotated paths; shuffled instructions run the
+/// same episodes (same ids and starts) with other paths' instructions; the test split scores against its goals.
+#[test]
+fn controls_and_the_test_split_run_and_score() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let world = root().join("fixtures/world");
+    let w = world.to_str().expect("utf8");
+    let run = |extra: &[&str], out: &str| -> serde_json::Value {
+        let out_dir = tmp.path().join(out);
+        let o = eval(&[&["--world", w, "--json", "--out", out_dir.to_str().expect("utf8")][..], extra].concat());
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice(&o.stdout).expect("json on stdout")
+    };
+    let walk = run(&["--control", "random-walk", "--seed", "3"], "walk");
+    assert!(walk["sr"].as_f64().expect("sr") < 0.5, "{walk}");
+    assert_eq!(walk, run(&["--control", "random-walk", "--seed", "3"], "walk2"), "seeded");
+    let test = run(&["--control", "random-walk", "--split", "test"], "test");
+    assert!(test["n"].as_u64().expect("n") > 0, "{test}");
+
+    let weights = tmp.path().join("policy");
+    random_policy(&weights, false);
+    let p = weights.to_str().expect("utf8");
+    let shuffled = run(&["--weights", p, "--control", "shuffled-instructions"], "shuffled");
+    let plain = run(&["--weights", p], "plain");
+    assert_eq!(shuffled["n"], plain["n"]);
+    let records = |dir: &str| -> Vec<serde_json::Value> {
+        let text =
+            std::fs::read_to_string(tmp.path().join(dir).join("submit_val_unseen_records.json")).expect("records");
+        serde_json::from_str(&text).expect("json")
+    };
+    let (a, b) = (records("plain"), records("shuffled"));
+    assert_eq!(a.len(), b.len());
+    assert!(
+        a.iter()
+            .zip(&b)
+            .all(|(x, y)| x["instr_id"] == y["instr_id"] && x["record"]["legs"][0] == y["record"]["legs"][0])
+    );
+}
