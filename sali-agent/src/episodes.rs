@@ -74,11 +74,12 @@ pub fn r2r_episodes(episodes: &[R2rEpisode]) -> Vec<Episode> {
     out
 }
 
-/// REVERIE episodes with a target object, one per instruction (`{id}_{k}`).
+/// REVERIE episodes, one per instruction (`{id}_{k}`); released test files name no target object (`obj_id`
+/// `None`), and the agent still names the one it stops at.
 pub fn reverie_episodes(episodes: &[ReverieEpisode]) -> Vec<Episode> {
     let mut out = Vec::new();
     for ep in episodes {
-        let (Some(obj_id), Some(start)) = (ep.obj_id, ep.path.first()) else { continue };
+        let Some(start) = ep.path.first() else { continue };
         for (k, text) in ep.instructions.iter().enumerate() {
             out.push(Episode {
                 instr_id: format!("{}_{k}", ep.id),
@@ -87,7 +88,7 @@ pub fn reverie_episodes(episodes: &[ReverieEpisode]) -> Vec<Episode> {
                 heading: ep.heading,
                 instruction: text.clone(),
                 path: ep.path.clone(),
-                obj_id: Some(obj_id.to_string()),
+                obj_id: ep.obj_id.map(|o| o.to_string()),
             });
         }
     }

@@ -368,6 +368,12 @@ pub fn finetune_policy(
     let bar = progress_bar(cfg.iterations, progress);
     let mut validation = vec![validate(0, &mut log)?];
     let mut best = (validation[0], snapshot()?);
+    // Each new best goes to disk at once, so a run that is stopped keeps it.
+    let keep = |weights: &HashMap<String, Tensor>| match out {
+        Some(dir) => save_policy(dir, weights, &cfg.model, &inputs.vocab),
+        None => Ok(()),
+    };
+    keep(&best.1)?;
 
     // DUET's minibatches: a seeded shuffle of the training episodes, reshuffled at wrap-around.
     let mut order_rng = ChaCha8Rng::seed_from_u64(mix(cfg.seed, 0xf17e));
@@ -436,6 +442,7 @@ pub fn finetune_policy(
             validation.push(v);
             if v.score() >= best.0.score() {
                 best = (v, snapshot()?);
+                keep(&best.1)?;
             }
         }
         if out_of_time {
@@ -444,15 +451,7 @@ pub fn finetune_policy(
     }
     bar.finish_and_clear();
     let seconds_per_iteration = train_seconds / records.len().max(1) as f64;
-    // The weights first: scoring the report splits takes a while and must not lose them.
-    if let Some(dir) = out {
-        save_tensors(&best.1, &dir.join(POLICY_WEIGHTS_FILE))?;
-        let config = serde_json::to_vec_pretty(&cfg.model)
-            .map_err(|e| TrainError::Json { path: dir.join(POLICY_CONFIG_FILE), message: e.to_string() })?;
-        sali_env::write_atomically(&dir.join(POLICY_CONFIG_FILE), |w| w.write_all(&config))?;
-        let vocab = std::fs::read(&inputs.vocab).map_err(|e| io_err(&inputs.vocab, e))?;
-        sali_env::write_atomically(&dir.join("vocab.txt"), |w| w.write_all(&vocab))?;
-    }
+    // The best weights are on disk already (written at each improvement); scoring the report splits follows.
     let best_model = navigation_model(best.1.clone(), &cfg.model)?;
     let mut splits = BTreeMap::new();
     for split in &cfg.report_splits {
@@ -503,6 +502,17 @@ pub fn finetune_policy(
         }
     }
     Ok(report)
+}
+
+/// The loadable part of a policy directory: weights, config and vocabulary, each atomically.
+fn save_policy(dir: &Path, weights: &HashMap<String, Tensor>, model: &Config, vocab: &Path) -> Result<()> {
+    save_tensors(weights, &dir.join(POLICY_WEIGHTS_FILE))?;
+    let config = serde_json::to_vec_pretty(model)
+        .map_err(|e| TrainError::Json { path: dir.join(POLICY_CONFIG_FILE), message: e.to_string() })?;
+    sali_env::write_atomically(&dir.join(POLICY_CONFIG_FILE), |w| w.write_all(&config))?;
+    let vocab_bytes = std::fs::read(vocab).map_err(|e| io_err(vocab, e))?;
+    sali_env::write_atomically(&dir.join("vocab.txt"), |w| w.write_all(&vocab_bytes))?;
+    Ok(())
 }
 
 /// One training rollout of `batch` and its weighted losses (navigation, and OG for REVERIE).
