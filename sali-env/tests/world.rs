@@ -343,19 +343,18 @@ fn presets_round_trip_through_the_manifest() {
     assert_eq!(old.preset, Preset::Small);
 }
 
+/// What sali-env's wrapper adds to `sali_io::write_atomically` (tested there): the directory is created, and a
+/// failure is an `EnvError` naming the file, with the previous file left whole.
 #[test]
-fn a_write_that_fails_midway_leaves_the_previous_file_whole() {
+fn writes_create_their_directory_and_failures_name_the_file() {
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("out.bin");
-    std::fs::write(&path, b"previous").unwrap();
+    let path = dir.path().join("new/sub/out.bin");
+    sali_env::write_atomically(&path, |w| w.write_all(b"previous")).unwrap();
     let err = sali_env::write_atomically(&path, |w| {
         w.write_all(b"half of the new")?;
         Err(std::io::Error::other("disk full"))
-    });
-    assert!(err.is_err());
+    })
+    .unwrap_err();
+    assert!(err.to_string().contains("out.bin") && err.to_string().contains("disk full"), "{err}");
     assert_eq!(std::fs::read(&path).unwrap(), b"previous");
-    let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
-    assert_eq!(left.len(), 1, "a temporary was left behind: {left:?}");
-    sali_env::write_atomically(&path, |w| w.write_all(b"new")).unwrap();
-    assert_eq!(std::fs::read(&path).unwrap(), b"new");
 }

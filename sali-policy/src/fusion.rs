@@ -58,29 +58,43 @@ pub fn duet_fusion(global_scores: &[f32], local_scores: &[f32], w: f32, m: Fusio
     if lg > 0 && lv > 0 {
         fused[0] += local_logits[0];
     }
-    // Candidates that are visited nodes pool into the back-track logit; the others map to their node.
-    let mut back_track = 0.0f32;
-    let mut by_node: Vec<Option<f32>> = vec![None; lg];
-    for (j, &idx) in m.vp_cand_gmap_idx.iter().enumerate().skip(1) {
-        if idx == -2 {
-            continue;
-        }
-        if idx < 1 || idx as usize >= lg {
-            return Err(input_err("vp_cand_gmap_idx", format!("slot {j}: gmap index {idx} outside 1..{lg}")));
-        }
-        let k = idx as usize;
-        if m.gmap_visited_masks[k] {
-            back_track += local_logits[j];
-        } else {
-            by_node[k] = Some(local_logits[j]);
-        }
-    }
-    for k in 1..lg {
+    let cands = CandidateMap::of(&m, lg)?;
+    let back_track: f32 = cands.back_track.iter().fold(0.0f32, |acc, &j| acc + local_logits[j]);
+    for (k, f) in fused.iter_mut().enumerate().skip(1) {
         if m.gmap_masks[k] && !m.gmap_visited_masks[k] {
-            fused[k] += by_node[k].unwrap_or(back_track);
+            *f += cands.by_node[k].map_or(back_track, |j| local_logits[j]);
         }
     }
     Ok(FusedLogits { global_logits, local_logits, fused_logits: fused })
+}
+
+/// DUET's candidate → node map of one sample: each unvisited node's candidate slot (as DUET's dict, a later
+/// candidate of the same node replaces an earlier one), and the candidate slots that are visited nodes, which
+/// pool into the back-track logit of every unvisited node without a candidate.
+struct CandidateMap {
+    by_node: Vec<Option<usize>>,
+    back_track: Vec<usize>,
+}
+
+impl CandidateMap {
+    fn of(m: &FusionMasks<'_>, lg: usize) -> Result<Self> {
+        let mut map = Self { by_node: vec![None; lg], back_track: Vec::new() };
+        for (j, &idx) in m.vp_cand_gmap_idx.iter().enumerate().skip(1) {
+            if idx == -2 {
+                continue;
+            }
+            if idx < 1 || idx as usize >= lg {
+                return Err(input_err("vp_cand_gmap_idx", format!("slot {j}: gmap index {idx} outside 1..{lg}")));
+            }
+            let k = idx as usize;
+            if m.gmap_visited_masks[k] {
+                map.back_track.push(j);
+            } else {
+                map.by_node[k] = Some(j);
+            }
+        }
+        Ok(map)
+    }
 }
 
 /// The three logit tensors of [`duet_fusion_tensors`].
@@ -134,28 +148,11 @@ pub fn duet_fusion_tensors(
         if lg > 0 && lv > 0 {
             scatter[at(0, 0)] = 1.0;
         }
-        let mut has_cand = vec![false; lg];
-        let mut back_track = vec![];
-        for (j, &idx) in m.vp_cand_gmap_idx.iter().enumerate().skip(1) {
-            if idx == -2 {
-                continue;
-            }
-            if idx < 1 || idx as usize >= lg {
-                return Err(input_err("vp_cand_gmap_idx", format!("slot {j}: gmap index {idx} outside 1..{lg}")));
-            }
-            let k = idx as usize;
-            if m.gmap_visited_masks[k] {
-                back_track.push(j);
-            } else {
-                // As DUET's dict: a later candidate of the same node replaces an earlier one.
-                (0..lv).for_each(|jj| scatter[at(jj, k)] = 0.0);
-                scatter[at(j, k)] = 1.0;
-                has_cand[k] = true;
-            }
-        }
-        for k in (1..lg).filter(|&k| open(k) && !has_cand[k]) {
-            for &j in &back_track {
-                scatter[at(j, k)] = 1.0;
+        let cands = CandidateMap::of(m, lg)?;
+        for k in (1..lg).filter(|&k| open(k)) {
+            match cands.by_node[k] {
+                Some(j) => scatter[at(j, k)] = 1.0,
+                None => cands.back_track.iter().for_each(|&j| scatter[at(j, k)] = 1.0),
             }
         }
     }

@@ -124,23 +124,6 @@ fn a_safetensors_header_longer_than_the_file_is_refused() {
 }
 
 #[test]
-fn a_write_that_fails_midway_leaves_the_previous_file_whole() {
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("out.bin");
-    std::fs::write(&path, b"previous").unwrap();
-    let err = sali_policy::write_atomically(&path, |w| {
-        w.write_all(b"half of the new")?;
-        Err(std::io::Error::other("disk full"))
-    });
-    assert!(err.is_err());
-    assert_eq!(std::fs::read(&path).unwrap(), b"previous");
-    let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
-    assert_eq!(left.len(), 1, "a temporary was left behind: {left:?}");
-    sali_policy::write_atomically(&path, |w| w.write_all(b"new")).unwrap();
-    assert_eq!(std::fs::read(&path).unwrap(), b"new");
-}
-
-#[test]
 fn fuzz_regressions_of_the_checkpoint_reader_are_typed_errors() {
     // Every input that once crashed `fuzz/` target `checkpoint`: a persistent storage id with 4 fields, on which
     // candle's pickle reader indexed past the tuple; a LONG1 of 9 bytes, on which it shifted past 64 bits.

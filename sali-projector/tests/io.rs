@@ -157,20 +157,3 @@ fn a_png_claiming_more_pixels_than_its_bytes_hold_is_refused_before_decoding() -
     assert!(matches!(err, Err(ProjectorError::Image { .. })), "{err:?}");
     Ok(())
 }
-
-#[test]
-fn a_write_that_fails_midway_leaves_the_previous_file_whole() {
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("out.bin");
-    std::fs::write(&path, b"previous").unwrap();
-    let err = sali_projector::io::write_atomically(&path, |w| {
-        w.write_all(b"half of the new")?;
-        Err(std::io::Error::other("disk full"))
-    });
-    assert!(err.is_err());
-    assert_eq!(std::fs::read(&path).unwrap(), b"previous");
-    let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
-    assert_eq!(left.len(), 1, "a temporary was left behind: {left:?}");
-    sali_projector::io::write_atomically(&path, |w| w.write_all(b"new")).unwrap();
-    assert_eq!(std::fs::read(&path).unwrap(), b"new");
-}
