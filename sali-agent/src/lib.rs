@@ -55,7 +55,7 @@ pub use features::{
     FeatureSource, FileFeatures, HISTOGRAM_RAW_DIM, HistogramConfig, ObjectFeature, SemanticHistogramFeatures,
     ViewpointFeatures,
 };
-pub use navigator::{ModelNavigator, host_f32, navigation_inputs, panorama_inputs};
+pub use navigator::{ModelNavigator, encode_instructions, host_f32, navigation_inputs, panorama_inputs};
 pub use rollout::{
     ActionRule, CandidateView, ChoiceContext, Decision, EndReason, EndRule, EpisodeRecord, EpisodeWorld, Imagination,
     NavigationStep, Navigator, PanoramaStep, RealityOnly, RolloutConfig, StepObservation, StepRecord, argmax,

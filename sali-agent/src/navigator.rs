@@ -185,13 +185,23 @@ impl<'a> ModelNavigator<'a> {
                 cfg.image_feat_size
             )));
         }
-        let (ids, masks) = tokenizer.encode_batch(instructions)?;
-        let max = cfg.max_position_embeddings;
-        let (ids, masks) =
-            if ids.dim(1)? > max { (ids.narrow(1, 0, max)?, masks.narrow(1, 0, max)?) } else { (ids, masks) };
-        let text = model.forward_language(&ids, &masks)?;
+        let text = encode_instructions(model, tokenizer, instructions)?;
         Ok(Self { model, features, text, with_objects: cfg.has_objects() })
     }
+}
+
+/// Mode `language` of a batch: tokenised, cut to the model's `max_position_embeddings`, encoded once per episode
+/// (DUET shares `txt_embeds` across a rollout's steps).
+pub fn encode_instructions(
+    model: &GlocalTextPathNavCMT,
+    tokenizer: &BertTokenizer,
+    instructions: &[&str],
+) -> Result<TextContext> {
+    let (ids, masks) = tokenizer.encode_batch(instructions)?;
+    let max = model.config().max_position_embeddings;
+    let (ids, masks) =
+        if ids.dim(1)? > max { (ids.narrow(1, 0, max)?, masks.narrow(1, 0, max)?) } else { (ids, masks) };
+    Ok(model.forward_language(&ids, &masks)?)
 }
 
 impl Navigator for ModelNavigator<'_> {

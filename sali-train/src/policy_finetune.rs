@@ -268,12 +268,21 @@ impl PolicyWorld {
         Ok(episodes)
     }
 
-    /// Run `model` with `feedback` over `episodes` (argmax for evaluation) and score the trajectories with
-    /// sali-eval under DUET's protocol (every submitted item).
+    /// The annotations `split` is scored against (the test split's goal copy for `test`).
+    pub fn annotations(&self, split: &str) -> Result<Annotations> {
+        let path = sali_agent::scoring_annotation_path(&self.world, self.task, split);
+        Ok(match self.task {
+            TaskKind::R2r => Annotations::load_r2r(&[&path])?,
+            TaskKind::Reverie => Annotations::load_reverie(&[&path])?,
+        })
+    }
+
+    /// Run `model` with `feedback` over `episodes` (argmax for evaluation) and score the trajectories against
+    /// `annotations` ([`Self::annotations`]) with sali-eval under DUET's protocol (every submitted item).
     pub fn evaluate(
         &self,
         model: &GlocalTextPathNavCMT,
-        split: &str,
+        annotations: &Annotations,
         episodes: &[Episode],
         feedback: Feedback,
     ) -> Result<sali_eval::Summary> {
@@ -289,14 +298,9 @@ impl PolicyWorld {
         let json = sali_agent::submission_json(&results, &self.connectivity, self.task)?;
         let origin = Path::new("<agent>");
         let submission = Submission::from_json_str(origin, &json.to_string(), sali_eval::SubmissionFormat::Auto)?;
-        let ann_path = sali_agent::scoring_annotation_path(&self.world, self.task, split);
-        let ann = match self.task {
-            TaskKind::R2r => Annotations::load_r2r(&[&ann_path])?,
-            TaskKind::Reverie => Annotations::load_reverie(&[&ann_path])?,
-        };
         let config = EvalConfig { protocol: Protocol::Duet, allow_jumps: true };
         let report =
-            Evaluator::new(&self.connectivity, &ann, self.visibility.as_ref()).evaluate(&submission, &config)?;
+            Evaluator::new(&self.connectivity, annotations, self.visibility.as_ref()).evaluate(&submission, &config)?;
         Ok(report.summary)
     }
 }
@@ -320,6 +324,7 @@ pub fn finetune_policy(
     world.features.file().ensure_feature_size(cfg.model.image_feat_size)?;
     let mut train = world.episodes("train")?;
     let mut val = world.episodes(&cfg.val_split)?;
+    let val_annotations = world.annotations(&cfg.val_split)?;
     if cfg.val_episodes > 0 {
         val.truncate(cfg.val_episodes);
     }
@@ -357,7 +362,7 @@ pub fn finetune_policy(
     // Validation runs a copy of the weights on the inference backend (no autograd graph to build).
     let validate = |iteration: usize, log: &mut Option<Log>| -> Result<AgentValidation> {
         let eval_model = navigation_model(snapshot()?, &cfg.model)?;
-        let s = world.evaluate(&eval_model, &cfg.val_split, &val, Feedback::Argmax)?;
+        let s = world.evaluate(&eval_model, &val_annotations, &val, Feedback::Argmax)?;
         let v = AgentValidation { iteration, sr: s.sr, spl: s.spl, ne: s.ne, rgs: s.rgs };
         if let Some(log) = log {
             log.line(&serde_json::json!({"kind": "val", "iteration": iteration, "split": cfg.val_split,
@@ -455,8 +460,8 @@ pub fn finetune_policy(
     let best_model = navigation_model(best.1.clone(), &cfg.model)?;
     let mut splits = BTreeMap::new();
     for split in &cfg.report_splits {
-        let episodes = world.episodes(split)?;
-        splits.insert(split.clone(), world.evaluate(&best_model, split, &episodes, Feedback::Argmax)?);
+        let (episodes, annotations) = (world.episodes(split)?, world.annotations(split)?);
+        splits.insert(split.clone(), world.evaluate(&best_model, &annotations, &episodes, Feedback::Argmax)?);
     }
     let report = PolicyFinetuneReport {
         iterations: records,

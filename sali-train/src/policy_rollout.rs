@@ -13,8 +13,8 @@ use candle_core::{DType, Device, Tensor};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sali_agent::{
-    EpisodeRecord, FeatureSource, NavigationStep, Navigator, PanoramaStep, StepObservation, host_f32,
-    navigation_inputs, panorama_inputs,
+    EpisodeRecord, FeatureSource, NavigationStep, Navigator, PanoramaStep, StepObservation, encode_instructions,
+    host_f32, navigation_inputs, panorama_inputs,
 };
 use sali_graph::{PolicyInputs, StepPanorama};
 use sali_policy::pretrain::{IGNORE_INDEX, cross_entropy, imitation_loss};
@@ -65,17 +65,11 @@ impl<'a> GradNavigator<'a> {
         feat_dropout: f64,
         seed: u64,
     ) -> crate::Result<Self> {
-        let cfg = model.config();
-        let (ids, masks) = tokenizer.encode_batch(instructions)?;
-        let max = cfg.max_position_embeddings;
-        let (ids, masks) =
-            if ids.dim(1)? > max { (ids.narrow(1, 0, max)?, masks.narrow(1, 0, max)?) } else { (ids, masks) };
-        let text = model.forward_language(&ids, &masks)?;
         Ok(Self {
             model,
             features,
-            text,
-            with_objects: cfg.has_objects(),
+            text: encode_instructions(model, tokenizer, instructions)?,
+            with_objects: model.config().has_objects(),
             feat_dropout,
             rng: ChaCha8Rng::seed_from_u64(seed),
             mirrors: (0..instructions.len()).map(|_| Mirror::default()).collect(),
