@@ -47,7 +47,7 @@ pub use inpaint::{
     AugmentConfig, DEPTH_SCALE_M, InpaintConfig, InpaintLoss, InpaintOutput, Inpainter, Structure, augment,
     inpaint_loss, structure_input, structure_targets,
 };
-pub use nn::{parameter_count, safetensors_vb, tensors_vb, trainable_vb};
+pub use nn::{conv_im2col, parameter_count, safetensors_vb, tensors_vb, trainable_vb};
 pub use room::{ObjectWeights, RoomConfig, RoomTypeModel, argmax_classes, refine, room_loss};
 pub use spade::{
     Conditioning, Discriminator, DiscriminatorConfig, GeneratorLoss, GeneratorLossWeights, PerceptualFeatures,

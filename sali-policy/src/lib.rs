@@ -51,7 +51,7 @@ pub use sali::{Gamma, ImaginationInputs, SaliConfig, SaliOutputs, SaliPolicy};
 pub use sali_io::write_atomically;
 pub use tokenizer::{BertTokenizer, DUET_MAX_INSTR_LEN};
 pub use view_encoder::{
-    PixelBox, ViewEncoder, ViewEncoderConfig, ViewEncoderPretraining, ViewPixels, ViewTargets, parameter_count,
-    views_tensor,
+    INPUT_CHANNELS, PixelBox, ViewEncoder, ViewEncoderConfig, ViewEncoderPretraining, ViewPixels, ViewTargets,
+    parameter_count, views_tensor,
 };
 pub use weights::{Backend, Init, Vb, Weights, expected_keys, read_safetensors_metadata};

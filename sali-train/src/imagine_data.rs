@@ -13,7 +13,7 @@ use nalgebra::Point3;
 use rayon::prelude::*;
 use sali_env::{Frame, ImaginationConfig, ImaginationSamples, PanoramaConfig, PathSource, PosedFrame, Split};
 use sali_imagine::{AugmentConfig, InpaintConfig, Structure, augment, structure_input, structure_targets};
-use sali_projector::{FrameKind, History, PanoFrame, PanoPose, PanoSize, Splatter, Threads};
+use sali_projector::{Channel, FrameKind, Guidance, History, PanoFrame, PanoPose, PanoSize, Splatter, Threads};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, TrainError};
@@ -238,18 +238,38 @@ pub fn pano_frame(view: &PosedFrame) -> Result<PanoFrame> {
 
 /// The guidance of `target`: the history frames splatted into its world-aligned pose.
 pub fn splat_history(history: &[PosedFrame], target: &PosedFrame, height: usize) -> Result<Structure> {
+    Ok(Structure::from_guidance(&render_guidance(history, target, height, Carry::Structure)?)?)
+}
+
+/// The guidance of `target` with the history's RGB splatted too ([`Guidance::rgb`]): the SPADE generator's
+/// guide image.
+pub fn splat_history_rgb(history: &[PosedFrame], target: &PosedFrame, height: usize) -> Result<Guidance> {
+    render_guidance(history, target, height, Carry::Rgb)
+}
+
+/// Which channels the history frames carry into the splat (RGB costs a third channel per point).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Carry {
+    Structure,
+    Rgb,
+}
+
+fn render_guidance(history: &[PosedFrame], target: &PosedFrame, height: usize, carry: Carry) -> Result<Guidance> {
     if history.is_empty() {
         return Err(TrainError::Config(format!("guidance for viewpoint {}: empty history", target.viewpoint)));
     }
     let mut h = History::new(history.len());
     for f in history {
-        h.push_frame(FrameKind::Real, Arc::new(pano_frame(f)?))?;
+        let mut frame = pano_frame(f)?;
+        if carry == Carry::Rgb {
+            frame = frame.with_channel(Channel::rgb(f.frame.rgb.clone()))?;
+        }
+        h.push_frame(FrameKind::Real, Arc::new(frame))?;
     }
     let [x, y, z] = target.pose.position;
     let pose = PanoPose::world_aligned(Point3::new(x, y, z))?;
     let size = PanoSize::new(height)?;
-    let guidance = h.render(&pose, &mut Splatter::new(size), Threads::Single)?;
-    Ok(Structure::from_guidance(&guidance)?)
+    Ok(h.render(&pose, &mut Splatter::new(size), Threads::Single)?)
 }
 
 /// A rendered panorama's semantics and depth as a ground-truth structure (valid where 0 < d < 10 m).

@@ -89,7 +89,9 @@ impl Default for InpaintTrainConfig {
     fn default() -> Self {
         let data = StructureDataConfig::default();
         let model = InpaintConfig { classes: NUM_CLASSES, height: data.height, ..InpaintConfig::default() };
-        Self { model, data, lambda: 0.5, schedule: Schedule::default(), eval_every: 50, val_pairs: 16, seed: 0 }
+        // Steps sized so that `cargo xtask train imagine` trains all four models in about an hour on 2 cores.
+        let schedule = Schedule { steps: 600, ..Schedule::default() };
+        Self { model, data, lambda: 0.5, schedule, eval_every: 100, val_pairs: 16, seed: 0 }
     }
 }
 
@@ -161,7 +163,14 @@ impl Default for RoomTrainConfig {
             height: data.height,
             ..RoomConfig::default()
         };
-        Self { model, data, schedule: Schedule::default(), eval_every: 50, val_pairs: 32, seed: 0 }
+        Self {
+            model,
+            data,
+            schedule: Schedule { steps: 600, ..Schedule::default() },
+            eval_every: 100,
+            val_pairs: 32,
+            seed: 0,
+        }
     }
 }
 
@@ -233,12 +242,21 @@ pub struct ImagineReport {
 /// A training step's loss and its named terms; `None` when the batch has nothing to learn from.
 type StepLoss = Option<(Tensor, Vec<(&'static str, Tensor)>)>;
 
-/// The shared loop: AdamW over every variable of `varmap`, validation at step 0, every `eval_every` steps and
-/// at the end; outputs written atomically.
+/// What [`fit`] optimises and what it keeps.
+pub(crate) struct FitVars<'a> {
+    /// Every variable here is stepped by AdamW on the returned loss.
+    pub optimise: &'a VarMap,
+    /// The weights validated, snapshotted at the best step and saved (the same map, or an EMA of it).
+    pub keep: &'a VarMap,
+}
+
+/// The shared loop: AdamW over every variable of `vars.optimise`, `after_step` after each update (an EMA, a
+/// second optimiser's bookkeeping), validation at step 0, every `eval_every` steps and at the end; the best
+/// `vars.keep` written atomically.
 #[allow(clippy::too_many_arguments)]
-fn fit(
+pub(crate) fn fit(
     model: &'static str,
-    varmap: &VarMap,
+    vars: FitVars<'_>,
     schedule: &Schedule,
     eval_every: usize,
     seed: u64,
@@ -247,11 +265,15 @@ fn fit(
     out: Option<&Path>,
     progress: bool,
     mut train: impl FnMut(usize) -> Result<StepLoss>,
+    mut after_step: impl FnMut(usize) -> Result<()>,
     mut validate: impl FnMut() -> Result<(f32, BTreeMap<String, f64>)>,
 ) -> Result<ImagineReport> {
     // Sorted by key, so the optimiser's parameter order is fixed.
-    let sorted: BTreeMap<String, candle_core::Var> =
-        varmap.data().lock().unwrap_or_else(|p| p.into_inner()).clone().into_iter().collect();
+    let sorted_vars = |m: &VarMap| -> BTreeMap<String, candle_core::Var> {
+        m.data().lock().unwrap_or_else(|p| p.into_inner()).clone().into_iter().collect()
+    };
+    let sorted = sorted_vars(vars.optimise);
+    let kept = sorted_vars(vars.keep);
     let params = ParamsAdamW {
         lr: schedule.lr_at(0),
         beta1: schedule.betas[0],
@@ -260,7 +282,7 @@ fn fit(
         ..ParamsAdamW::default()
     };
     let mut opt = AdamW::new(sorted.values().cloned().collect(), params)?;
-    let snapshot = || copy_vars(&sorted);
+    let snapshot = || copy_vars(&kept);
     let mut log = Log::in_dir(out)?;
     let val_line = |step: usize, loss: f32, metrics: &BTreeMap<String, f64>| {
         let mut v = serde_json::json!({"kind": "val", "step": step, "loss": loss});
@@ -288,6 +310,7 @@ fn fit(
                 return Err(TrainError::NonFinite { step: s + 1, value: loss });
             }
             opt.backward_step(&total)?;
+            after_step(s)?;
             let parts =
                 terms.iter().map(|(k, t)| Ok(((*k).to_owned(), t.to_scalar::<f32>()?))).collect::<Result<_>>()?;
             let rec = ImagineStep { step: s + 1, lr, loss, parts };
@@ -321,7 +344,7 @@ fn fit(
         validation,
         best: (best.0, best.1),
         best_metrics: best.2,
-        parameters: parameter_count(varmap),
+        parameters: parameter_count(vars.keep),
         best_weights: best.3,
         seconds_per_step: train_seconds / schedule.steps as f64,
     };
@@ -454,7 +477,7 @@ pub fn train_inpaint(
     let lambda = cfg.lambda;
     fit(
         "inpaint",
-        &varmap,
+        FitVars { optimise: &varmap, keep: &varmap },
         &cfg.schedule,
         cfg.eval_every,
         cfg.seed,
@@ -467,6 +490,7 @@ pub fn train_inpaint(
             let l = inpaint_loss(&model.forward(&b.input)?, &b.target_semantics, &b.target_depth, lambda)?;
             Ok(Some((l.total, vec![("cross_entropy", l.cross_entropy), ("depth_l1", l.depth_l1)])))
         },
+        |_| Ok(()),
         || {
             let (loss, mut metrics) = evaluate_inpaint(&model, &val_set, lambda)?;
             metrics.extend(baseline.iter().map(|(k, v)| (k.clone(), *v)));
@@ -526,7 +550,7 @@ pub fn train_room_type(
     let model = RoomTypeModel::load(trainable_vb(&varmap, cfg.seed, &device), &cfg.model)?;
     fit(
         "room-type",
-        &varmap,
+        FitVars { optimise: &varmap, keep: &varmap },
         &cfg.schedule,
         cfg.eval_every,
         cfg.seed,
@@ -540,6 +564,7 @@ pub fn train_room_type(
             let loss = room_loss(&model.forward(&sem, &depth)?, &labels)?;
             Ok(Some((loss.clone(), vec![("room", loss)])))
         },
+        |_| Ok(()),
         || evaluate_room(&model, &val_set),
     )
 }
@@ -571,8 +596,8 @@ impl Default for WaypointTrainConfig {
         Self {
             model,
             data,
-            schedule: Schedule::default(),
-            eval_every: 50,
+            schedule: Schedule { steps: 1000, ..Schedule::default() },
+            eval_every: 100,
             val_viewpoints: 32,
             nms: NmsConfig::default(),
             seed: 0,
@@ -666,7 +691,7 @@ pub fn train_waypoint(
     let model = WaypointModel::load(trainable_vb(&varmap, cfg.seed, &device), &cfg.model)?;
     fit(
         "waypoint",
-        &varmap,
+        FitVars { optimise: &varmap, keep: &varmap },
         &cfg.schedule,
         cfg.eval_every,
         cfg.seed,
@@ -679,6 +704,7 @@ pub fn train_waypoint(
             let loss = waypoint_loss(&model.forward(&b.rgbd)?, &b.target)?;
             Ok(Some((loss.clone(), vec![("heatmap_mse", loss)])))
         },
+        |_| Ok(()),
         || evaluate_waypoints(&model, &val_set, &cfg.nms),
     )
 }

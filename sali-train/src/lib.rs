@@ -10,7 +10,9 @@
 //! * [`StructureBatches`] turns `sali_env::ImaginationSamples` into seeded pairs for the imagination
 //!   models (history splatted into the next viewpoint, augmented; the panorama there and its room as targets);
 //!   [`WaypointBatches`] pairs a viewpoint's RGB-D panorama with CWP's heatmap of its graph neighbours;
-//!   [`train_inpaint`], [`train_room_type`] and [`train_waypoint`] train `sali-imagine`'s models the same way.
+//!   [`train_inpaint`], [`train_room_type`] and [`train_waypoint`] train `sali-imagine`'s models the same way;
+//!   [`SpadeBatches`] adds the history's colour, and [`train_spade`] trains the SPADE generator against a
+//!   discriminator (hinge GAN, feature matching, L1, a perceptual term on the view encoder, an EMA).
 //! * [`extract_features`] runs a trained encoder over every viewpoint of a world (36 views + REVERIE object
 //!   crops) into one `sali_policy::FeatureFile`.
 //! * [`PolicyData`] builds DUET's pre-training batches (MLM, MRC, SAP, OG) from a world's annotated paths and its
@@ -28,10 +30,13 @@ mod features;
 mod imagine_data;
 mod imagine_training;
 mod optim;
+mod perceptual;
 mod policy_data;
 mod policy_finetune;
 mod policy_pretrain;
 mod policy_rollout;
+mod spade_data;
+mod spade_training;
 mod view_data;
 mod view_training;
 
@@ -40,12 +45,13 @@ pub use error::{Result, TrainError};
 pub use features::{FeatureConfig, FeatureStats, extract_features, read_bboxes};
 pub use imagine_data::{
     StructureBatch, StructureBatches, StructureDataConfig, StructurePair, WaypointBatch, WaypointBatches,
-    WaypointDataConfig, WaypointSample, pano_frame, rgbd_planar, splat_history, target_structure,
+    WaypointDataConfig, WaypointSample, pano_frame, rgbd_planar, splat_history, splat_history_rgb, target_structure,
 };
 pub use imagine_training::{
     ImagineReport, ImagineStep, InpaintTrainConfig, RoomTrainConfig, Schedule, WaypointTrainConfig, train_inpaint,
     train_room_type, train_waypoint,
 };
+pub use perceptual::{EncoderPerceptual, LAYER_WEIGHTS, PerceptualBatch};
 pub use policy_data::{MlmVocab, PolicyData, PolicyDataConfig};
 pub use policy_finetune::{
     AgentValidation, FinetuneRecord, POLICY_CONFIG_FILE, POLICY_WEIGHTS_FILE, PolicyFinetuneConfig,
@@ -54,6 +60,8 @@ pub use policy_finetune::{
 pub use policy_pretrain::{
     PolicyPretrainConfig, PolicyPretrainInputs, PolicyPretrainReport, PolicyStepRecord, SapValidation, pretrain_policy,
 };
+pub use spade_data::{SpadeBatch, SpadeBatches, SpadeDataConfig, SpadePair};
+pub use spade_training::{SpadeTrainConfig, train_spade};
 pub use view_data::{ViewBatch, ViewBatches, ViewDataConfig, WorldViews};
 pub use view_training::{
     CHECKPOINT_FILE, LOG_FILE, MANIFEST_FILE, StepRecord, TrainReport, ViewTrainConfig, train_view_encoder,

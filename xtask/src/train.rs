@@ -8,9 +8,9 @@ use anyhow::Context;
 use sali_agent::TaskKind;
 use sali_train::{
     ImagineReport, InpaintTrainConfig, PolicyFinetuneConfig, PolicyFinetuneInputs, PolicyPretrainConfig,
-    PolicyPretrainInputs, Provenance, RoomTrainConfig, ViewTrainConfig, WaypointTrainConfig, WorldViews,
-    finetune_policy, load_pretrained, pretrain_policy, train_inpaint, train_room_type, train_view_encoder,
-    train_waypoint,
+    PolicyPretrainInputs, Provenance, RoomTrainConfig, SpadeTrainConfig, ViewTrainConfig, WaypointTrainConfig,
+    WorldViews, finetune_policy, load_pretrained, pretrain_policy, train_inpaint, train_room_type, train_spade,
+    train_view_encoder, train_waypoint,
 };
 
 /// Flags of `train`.
@@ -32,6 +32,11 @@ pub enum TrainModel {
     RoomType(ImagineArgs),
     /// The CWP-style waypoint model: RGB-D panorama → 120 × 12 heatmap of the graph neighbours.
     Waypoint(ImagineArgs),
+    /// The SPADE image generator (against a PatchGAN; EMA kept): structure + guide RGB → RGB.
+    Spade(ImagineArgs),
+    /// All four imagination models in turn (inpaint, room-type, spade, waypoint) with their default steps,
+    /// into `fixtures/weights/imagine/<model>`: the committed imagination weights.
+    Imagine(ImagineAllArgs),
     /// DUET's policy pre-training (MLM, MRC, SAP; OG too for REVERIE) on a world's annotated paths and features.
     PolicyPretrain(PolicyPretrainArgs),
     /// DUET's fine-tuning (DAgger: teacher + sampled rollouts with the SPL expert), from a pre-training run.
@@ -91,15 +96,32 @@ pub struct PolicyArgs {
     pub vocab: PathBuf,
 }
 
-/// Flags of `train inpaint`, `train room-type` and `train waypoint`.
+/// Flags of `train imagine`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ImagineAllArgs {
+    /// World directory (from `cargo xtask gen-world`): trains on its train houses, validates on val_unseen.
+    #[arg(long)]
+    pub world: PathBuf,
+    /// Seed of every model's initial weights, pairs, augmentation and noise.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Parent of the four output directories.
+    #[arg(long, default_value = "fixtures/weights/imagine")]
+    pub out: PathBuf,
+    /// Train only these models (comma-separated: inpaint, room-type, spade, waypoint).
+    #[arg(long, value_delimiter = ',', default_value = "inpaint,room-type,spade,waypoint")]
+    pub models: Vec<String>,
+}
+
+/// Flags of `train inpaint`, `train room-type`, `train spade` and `train waypoint`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct ImagineArgs {
     /// World directory (from `cargo xtask gen-world`): trains on its train houses, validates on val_unseen.
     #[arg(long)]
     pub world: PathBuf,
-    /// Optimiser steps.
-    #[arg(long, default_value_t = 300)]
-    pub steps: usize,
+    /// Optimiser steps (default: the model's training config, sized for `train imagine`).
+    #[arg(long)]
+    pub steps: Option<usize>,
     /// Seed of initial weights, pairs, augmentation and noise.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -107,9 +129,9 @@ pub struct ImagineArgs {
     /// `fixtures/weights/imagine/<model>`.
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Validate every this many steps.
-    #[arg(long, default_value_t = 50)]
-    pub eval_every: usize,
+    /// Validate every this many steps (default: the model's training config).
+    #[arg(long)]
+    pub eval_every: Option<usize>,
     /// Pairs per batch (default: the model's training config).
     #[arg(long)]
     pub batch: Option<usize>,
@@ -212,10 +234,34 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         TrainModel::Inpaint(a) => imagine("inpaint", a),
         TrainModel::RoomType(a) => imagine("room-type", a),
         TrainModel::Waypoint(a) => imagine("waypoint", a),
+        TrainModel::Spade(a) => imagine("spade", a),
+        TrainModel::Imagine(a) => {
+            for model in &a.models {
+                if !IMAGINE_MODELS.contains(&model.as_str()) {
+                    anyhow::bail!("unknown imagination model {model:?} (expected one of {IMAGINE_MODELS:?})");
+                }
+            }
+            for model in &a.models {
+                let args = ImagineArgs {
+                    world: a.world.clone(),
+                    steps: None,
+                    seed: a.seed,
+                    out: Some(a.out.join(model)),
+                    eval_every: None,
+                    batch: None,
+                    height: None,
+                };
+                imagine(model, &args)?;
+            }
+            Ok(())
+        }
         TrainModel::PolicyPretrain(a) => policy_pretrain(a),
         TrainModel::Policy(a) => policy(a),
     }
 }
+
+/// The imagination models `train imagine` trains, in order.
+const IMAGINE_MODELS: [&str; 4] = ["inpaint", "room-type", "spade", "waypoint"];
 
 fn imagine(model: &str, args: &ImagineArgs) -> anyhow::Result<()> {
     let world = WorldViews::open(&args.world).with_context(|| format!("reading world {}", args.world.display()))?;
@@ -223,13 +269,13 @@ fn imagine(model: &str, args: &ImagineArgs) -> anyhow::Result<()> {
     let provenance = Provenance { command: command_line(), commit: commit(), world: args.world.clone() };
     let bar = std::io::stderr().is_terminal();
     let start = std::time::Instant::now();
-    // The three configs share these field names (sali-train's imagine loops), not a trait: one macro sets them.
+    // The four configs share these field names (sali-train's imagine loops), not a trait: one macro sets them.
     macro_rules! with_flags {
         ($cfg:ty) => {{
             let mut cfg = <$cfg>::default();
             cfg.seed = args.seed;
-            cfg.eval_every = args.eval_every;
-            cfg.schedule.steps = args.steps;
+            cfg.eval_every = args.eval_every.unwrap_or(cfg.eval_every);
+            cfg.schedule.steps = args.steps.unwrap_or(cfg.schedule.steps);
             cfg.data.batch = args.batch.unwrap_or(cfg.data.batch);
             cfg.data.height = args.height.unwrap_or(cfg.data.height);
             cfg.model.height = cfg.data.height;
@@ -242,6 +288,8 @@ fn imagine(model: &str, args: &ImagineArgs) -> anyhow::Result<()> {
             .context("training the inpaint model")?,
         "waypoint" => train_waypoint(&world, &with_flags!(WaypointTrainConfig), &provenance, out_dir, bar)
             .context("training the waypoint model")?,
+        "spade" => train_spade(&world, &with_flags!(SpadeTrainConfig), &provenance, out_dir, bar)
+            .context("training the SPADE generator")?,
         _ => train_room_type(&world, &with_flags!(RoomTrainConfig), &provenance, out_dir, bar)
             .context("training the room-type model")?,
     };
