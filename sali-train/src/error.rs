@@ -46,6 +46,14 @@ pub enum TrainError {
     /// A training or data configuration cannot be run (names the setting).
     #[error("config: {0}")]
     Config(String),
+    /// A curves picture could not be drawn or encoded.
+    #[error("{path}: drawing the curves: {message}")]
+    Plot {
+        /// The picture.
+        path: PathBuf,
+        /// What the drawing or encoding said.
+        message: String,
+    },
     /// The loss became NaN or infinite (names the step).
     #[error("step {step}: loss is {value}")]
     NonFinite {

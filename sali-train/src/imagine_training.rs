@@ -19,6 +19,7 @@ use sali_imagine::{
 use serde::{Deserialize, Serialize};
 
 use crate::checkpoint::{Manifest, Provenance, save_tensors};
+use crate::curves::{CURVES_FILE, Curves, write_curves};
 use crate::error::{Result, TrainError};
 use crate::imagine_data::{
     StructureBatch, StructureBatches, StructureDataConfig, WaypointBatch, WaypointBatches, WaypointDataConfig,
@@ -358,6 +359,16 @@ pub(crate) fn fit(
         metrics.insert("last_train_loss".into(), report.steps.last().map_or(f64::NAN, |r| f64::from(r.loss)));
         metrics.insert("parameters".into(), report.parameters as f64);
         Manifest::write_run(dir, model, seed, config, provenance, metrics, CHECKPOINT_FILE)?;
+        let train: Vec<(f64, f64)> = report.steps.iter().map(|r| (r.step as f64, f64::from(r.loss))).collect();
+        let validation: Vec<(f64, f64)> = report.validation.iter().map(|&(s, v)| (s as f64, f64::from(v))).collect();
+        let curves = Curves {
+            title: model,
+            train_label: "training loss",
+            train: &train,
+            validation_label: "validation loss",
+            validation: &validation,
+        };
+        write_curves(&dir.join(CURVES_FILE), &curves)?;
         if let Some(log) = log {
             log.finish()?;
         }

@@ -25,6 +25,7 @@
 //! Models, their keys and losses live in `sali-policy`; this crate holds data, loops and outputs.
 
 mod checkpoint;
+mod curves;
 mod error;
 mod features;
 mod imagine_data;
@@ -41,6 +42,7 @@ mod view_data;
 mod view_training;
 
 pub use checkpoint::{Manifest, Provenance, load_manifest, save_tensors};
+pub use curves::{CURVES_FILE, Curves, LogKeys, read_log_curves, write_curves};
 pub use error::{Result, TrainError};
 pub use features::{FeatureConfig, FeatureStats, extract_features, read_bboxes};
 pub use imagine_data::{

@@ -6,11 +6,14 @@ use std::path::{Path, PathBuf};
 
 use candle_core::Device;
 use sali_env::{ImaginationConfig, ImaginationSamples, PanoramaConfig, PathSource, Split};
-use sali_imagine::{Inpainter, safetensors_vb, tensors_vb};
+use sali_imagine::{
+    GeneratorLossWeights, Inpainter, PerceptualFeatures, SpadeGenerator, generator_loss, safetensors_vb, tensors_vb,
+};
 use sali_train::{
-    CHECKPOINT_FILE, InpaintTrainConfig, LOG_FILE, MANIFEST_FILE, Provenance, RoomTrainConfig, StructureBatches,
+    CHECKPOINT_FILE, CURVES_FILE, EncoderPerceptual, InpaintTrainConfig, LAYER_WEIGHTS, LOG_FILE, MANIFEST_FILE,
+    Provenance, RoomTrainConfig, SpadeBatches, SpadeDataConfig, SpadeTrainConfig, StructureBatches,
     StructureDataConfig, TrainError, WaypointBatches, WaypointDataConfig, WaypointTrainConfig, WorldViews,
-    load_manifest, splat_history, train_inpaint, train_room_type, train_waypoint,
+    load_manifest, splat_history, splat_history_rgb, train_inpaint, train_room_type, train_spade, train_waypoint,
 };
 
 fn world_dir() -> PathBuf {
@@ -126,6 +129,10 @@ fn toy_inpaint_training_lowers_the_loss_repeats_by_seed_and_writes_a_loadable_ch
     assert_eq!(manifest.metrics["best_val_loss"], f64::from(report.best.1));
     let log = std::fs::read_to_string(out.join(LOG_FILE)).unwrap();
     assert_eq!(log.lines().filter(|l| l.contains("\"train\"")).count(), 16);
+    let curves = image::open(out.join(CURVES_FILE)).expect("a PNG of the curves").to_rgb8();
+    assert_eq!(curves.dimensions(), (900, 700));
+    assert!(curves.pixels().any(|p| p.0 == [0, 0, 255]), "the running mean is drawn in blue");
+    assert!(curves.pixels().any(|p| p.0 == [255, 0, 0]), "the validation curve in red");
     let dev = Device::Cpu;
     let loaded = Inpainter::load(safetensors_vb(&out.join(CHECKPOINT_FILE), &dev).unwrap(), &cfg.model).unwrap();
     let best = Inpainter::load(tensors_vb(report.best_weights.clone(), &dev), &cfg.model).unwrap();
@@ -208,4 +215,146 @@ fn waypoint_targets_peak_at_the_graph_neighbours_and_toy_training_lowers_the_los
     assert!(report.best_metrics["chamfer_m"].is_finite());
     let bad = WaypointTrainConfig { data: WaypointDataConfig { height: 32, batch: 4 }, ..cfg };
     assert!(matches!(train_waypoint(&world, &bad, &provenance(), None, false), Err(TrainError::Config(_))));
+}
+
+#[test]
+fn spade_pairs_carry_the_history_colour_and_roll_together() {
+    let world = world();
+    let cfg = SpadeDataConfig { height: 32, ..SpadeDataConfig::default() };
+    let batches = SpadeBatches::new(&world, Split::Train, cfg, 5).unwrap();
+    let (mut diffs, mut unrelated) = (Vec::new(), Vec::new());
+    for i in 0..4 {
+        let pair = batches.pair(i, None).unwrap();
+        let rendered = world.data().panorama(&pair.scan, &pair.viewpoint, &PanoramaConfig { height: 32 }).unwrap();
+        assert_eq!(pair.target_rgb, rendered.rgb, "pair {i}: the target is the rendered panorama");
+        assert_eq!(pair.structure.semantics, rendered.semantic);
+        let guided: Vec<usize> = (0..pair.guide_valid.len()).filter(|&p| pair.guide_valid[p]).collect();
+        assert!(!guided.is_empty() && guided.len() < pair.guide_valid.len(), "pair {i}: partial guidance");
+        assert!(
+            (0..pair.guide_valid.len()).all(|p| pair.guide_valid[p] || pair.guide_rgb[3 * p..3 * p + 3] == [0, 0, 0])
+        );
+        // Where history points land, their colour is mostly the target's (same surfaces seen again). Shading
+        // depends on the viewing ray, so equal surfaces differ a little: compare against the same pixels of the
+        // target turned half a revolution.
+        let diff = |a: &[u8], b: &[u8]| (0..3).map(|c| (i32::from(a[c]) - i32::from(b[c])).abs()).sum::<i32>();
+        for &p in &guided {
+            let turned = (p / 64) * 64 + (p % 64 + 32) % 64;
+            diffs.push(diff(&pair.guide_rgb[3 * p..], &rendered.rgb[3 * p..]));
+            unrelated.push(diff(&pair.guide_rgb[3 * p..], &rendered.rgb[3 * turned..]));
+        }
+    }
+    diffs.sort_unstable();
+    unrelated.sort_unstable();
+    let (same, other) = (diffs[diffs.len() / 2], unrelated[unrelated.len() / 2]);
+    assert!(same < other && 2 * diffs[diffs.len() / 10] < unrelated[unrelated.len() / 10], "{same} vs {other}");
+
+    // A frame splatted into its own pose keeps its colour exactly where it hit something.
+    let icfg = ImaginationConfig {
+        history: 1,
+        panorama: PanoramaConfig { height: 32 },
+        samples_per_epoch: 1,
+        source: PathSource::R2r,
+        max_neighbours: Some(1),
+    };
+    let sample = ImaginationSamples::new(world.data(), Split::Train, icfg, 1).unwrap().sample(0).unwrap();
+    let current = &sample.history[0];
+    let own = splat_history_rgb(&sample.history, current, 32).unwrap();
+    let rgb = own.rgb().expect("an RGB channel");
+    let hit: Vec<usize> =
+        (0..own.valid().len()).filter(|&p| current.frame.semantic[p] != 0 && current.frame.depth[p] > 0.0).collect();
+    assert!(hit.len() > 1000);
+    assert!(hit.iter().all(|&p| own.valid()[p] && rgb[3 * p..3 * p + 3] == current.frame.rgb[3 * p..3 * p + 3]));
+
+    // A rolled training pair is the plain pair rolled: guide, mask, structure and target by one shift.
+    let plain = batches.pair(7, None).unwrap();
+    let rolled = batches.pair(7, Some(42)).unwrap();
+    let shift = (0..64).find(|&s| plain.structure.roll_columns(s) == rolled.structure).expect("a roll");
+    let w = 64;
+    for p in 0..plain.guide_valid.len() {
+        let q = (p / w) * w + (p % w + shift) % w;
+        assert_eq!(rolled.guide_valid[q], plain.guide_valid[p]);
+        assert_eq!(rolled.target_rgb[3 * q..3 * q + 3], plain.target_rgb[3 * p..3 * p + 3]);
+        assert_eq!(rolled.guide_rgb[3 * q..3 * q + 3], plain.guide_rgb[3 * p..3 * p + 3]);
+    }
+
+    let b = batches.batch(2, 42, &Device::Cpu).unwrap();
+    assert_eq!(b.conditioning.structure.dims(), &[2, 43, 32, 64]);
+    assert_eq!(b.conditioning.guide_rgb.dims(), &[2, 3, 32, 64]);
+    assert_eq!(b.real_rgb.dims(), &[2, 3, 32, 64]);
+    assert_eq!(flat(&b.real_rgb), flat(&batches.batch(2, 42, &Device::Cpu).unwrap().real_rgb), "seeded");
+    let zero = SpadeDataConfig { batch: 0, ..SpadeDataConfig::default() };
+    assert!(matches!(SpadeBatches::new(&world, Split::Train, zero, 0), Err(TrainError::Config(_))));
+}
+
+#[test]
+fn toy_spade_training_lowers_the_l1_keeps_the_ema_and_writes_a_loadable_generator() {
+    let world = world();
+    let cfg = SpadeTrainConfig::tiny(24, 3);
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("spade");
+    let report = train_spade(&world, &cfg, &provenance(), Some(&out), false).unwrap();
+    assert_eq!(report.steps.len(), 24);
+    let l1: Vec<f32> = report.steps.iter().map(|s| s.parts["l1"]).collect();
+    let head: f32 = l1[..4].iter().sum::<f32>() / 4.0;
+    let tail: f32 = l1[l1.len() - 4..].iter().sum::<f32>() / 4.0;
+    assert!(tail < 0.8 * head, "generator L1 {head} -> {tail}: {l1:?}");
+    assert!(report.steps.iter().all(|s| s.parts.contains_key("discriminator") && !s.parts.contains_key("perceptual")));
+    let (v0, v1) = (report.validation[0].1, report.best.1);
+    assert!(v1 < v0, "the EMA generator's validation L1 {v0} -> {v1}");
+    assert!(report.best_metrics["psnr"] > 0.0 && report.best_metrics["baseline_psnr"] > 0.0);
+    let again = train_spade(&world, &cfg, &provenance(), None, false).unwrap();
+    assert_eq!(l1, again.steps.iter().map(|s| s.parts["l1"]).collect::<Vec<_>>(), "same seed, same losses");
+
+    // The checkpoint is the EMA generator at the best step, loadable as a SpadeGenerator alone.
+    let manifest = load_manifest(&out.join(MANIFEST_FILE)).unwrap();
+    assert_eq!(manifest.model, "spade");
+    let dev = Device::Cpu;
+    let loaded = SpadeGenerator::load(safetensors_vb(&out.join(CHECKPOINT_FILE), &dev).unwrap(), &cfg.model).unwrap();
+    let best = SpadeGenerator::load(tensors_vb(report.best_weights.clone(), &dev), &cfg.model).unwrap();
+    let val = SpadeBatches::new(&world, Split::ValUnseen, cfg.data.clone(), 0).unwrap();
+    let cond = val.batch(0, 42, &dev).unwrap().conditioning;
+    assert_eq!(flat(&loaded.forward(&cond).unwrap()), flat(&best.forward(&cond).unwrap()));
+    assert!(report.best_weights.keys().all(|k| !k.contains("scale")), "no discriminator key in the generator file");
+
+    let mut bad = SpadeTrainConfig::tiny(2, 0);
+    bad.discriminator.in_channels = 7;
+    let err = train_spade(&world, &bad, &provenance(), None, false).unwrap_err();
+    assert!(matches!(err, TrainError::Config(ref m) if m.contains("discriminator")), "{err}");
+    let bad = SpadeTrainConfig { ema_decay: 1.0, ..SpadeTrainConfig::tiny(2, 0) };
+    assert!(matches!(train_spade(&world, &bad, &provenance(), None, false), Err(TrainError::Config(_))));
+}
+
+#[test]
+fn the_perceptual_term_reads_the_committed_view_encoder_and_vanishes_on_equal_images() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/weights/view-encoder");
+    let enc = EncoderPerceptual::load(&dir).unwrap();
+    let dev = Device::Cpu;
+    let depth = candle_core::Tensor::full(0.3f32, (1, 1, 32, 64), &dev).unwrap();
+    let bound = enc.with_depth(&depth);
+    let rgb = candle_core::Tensor::rand(0f32, 1f32, (1, 3, 32, 64), &dev).unwrap();
+    let feats = bound.features(&rgb).unwrap();
+    let sizes: Vec<Vec<usize>> = feats.iter().map(|(_, f)| f.dims().to_vec()).collect();
+    assert_eq!(sizes, vec![vec![1, 16, 16, 32], vec![1, 32, 8, 16], vec![1, 64, 4, 8], vec![1, 128, 2, 4]]);
+    assert_eq!(feats.iter().map(|(w, _)| *w).collect::<Vec<_>>(), LAYER_WEIGHTS.to_vec());
+    let w = GeneratorLossWeights::default();
+    let none: Vec<Vec<candle_core::Tensor>> = vec![];
+    let same = generator_loss(&rgb, &rgb, &none, &none, &w, Some(&bound)).unwrap();
+    assert_eq!(same.perceptual.unwrap().to_scalar::<f32>().unwrap(), 0.0);
+    let darker = (&rgb * 0.5).unwrap();
+    let diff = generator_loss(&darker, &rgb, &none, &none, &w, Some(&bound)).unwrap();
+    assert!(diff.perceptual.unwrap().to_scalar::<f32>().unwrap() > 0.0);
+
+    // A directory without a view-encoder run, and a checkpoint whose convolution has the wrong shape.
+    let empty = tempfile::tempdir().unwrap();
+    assert!(EncoderPerceptual::load(empty.path()).is_err());
+    let broken = tempfile::tempdir().unwrap();
+    std::fs::copy(dir.join(MANIFEST_FILE), broken.path().join(MANIFEST_FILE)).unwrap();
+    let mut tensors = candle_core::safetensors::load(dir.join(CHECKPOINT_FILE), &dev).unwrap();
+    tensors.insert(
+        "encoder.conv.1.weight".into(),
+        candle_core::Tensor::zeros((32, 8, 3, 3), candle_core::DType::F32, &dev).unwrap(),
+    );
+    candle_core::safetensors::save(&tensors, broken.path().join(CHECKPOINT_FILE)).unwrap();
+    let err = EncoderPerceptual::load(broken.path()).unwrap_err();
+    assert!(err.to_string().contains("encoder.conv.1.weight"), "{err}");
 }

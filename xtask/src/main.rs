@@ -48,6 +48,8 @@ enum Task {
     CheckParity(check_parity::CheckParityArgs),
     /// Train a model from seeds on a procedural world (weights + manifest + JSONL log).
     Train(train::TrainArgs),
+    /// Draw a training run's curves (`curves.png`) from its `train_log.jsonl`.
+    Curves(train::CurvesArgs),
     /// Precompute a world's view and REVERIE object features with a trained view encoder (one file per world).
     Features(features::FeaturesArgs),
     /// Fuzz the readers of users' files (cargo-fuzz on nightly; `fuzz/`, outside the workspace).
@@ -79,6 +81,7 @@ fn main() -> std::process::ExitCode {
         Task::ConvertDuet(args) => convert_duet::run(args),
         Task::CheckParity(args) => check_parity::run(args),
         Task::Train(args) => train::run(&args),
+        Task::Curves(args) => train::curves(&args),
         Task::Features(args) => features::run(&args),
         Task::Fuzz(args) => fuzz::run(&args),
     };

@@ -7,10 +7,10 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use sali_agent::TaskKind;
 use sali_train::{
-    ImagineReport, InpaintTrainConfig, PolicyFinetuneConfig, PolicyFinetuneInputs, PolicyPretrainConfig,
-    PolicyPretrainInputs, Provenance, RoomTrainConfig, SpadeTrainConfig, ViewTrainConfig, WaypointTrainConfig,
-    WorldViews, finetune_policy, load_pretrained, pretrain_policy, train_inpaint, train_room_type, train_spade,
-    train_view_encoder, train_waypoint,
+    CURVES_FILE, Curves, ImagineReport, InpaintTrainConfig, LOG_FILE, LogKeys, PolicyFinetuneConfig,
+    PolicyFinetuneInputs, PolicyPretrainConfig, PolicyPretrainInputs, Provenance, RoomTrainConfig, SpadeTrainConfig,
+    ViewTrainConfig, WaypointTrainConfig, WorldViews, finetune_policy, load_pretrained, pretrain_policy,
+    read_log_curves, train_inpaint, train_room_type, train_spade, train_view_encoder, train_waypoint, write_curves,
 };
 
 /// Flags of `train`.
@@ -258,6 +258,51 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         TrainModel::PolicyPretrain(a) => policy_pretrain(a),
         TrainModel::Policy(a) => policy(a),
     }
+}
+
+/// Flags of `curves`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct CurvesArgs {
+    /// A training run's directory (holding `train_log.jsonl`); the picture is written there as `curves.png`.
+    #[arg(long)]
+    pub run: PathBuf,
+    /// Title (default: the directory's name).
+    #[arg(long)]
+    pub title: Option<String>,
+    /// The log's step key (fine-tuning logs `iteration`).
+    #[arg(long, default_value = "step")]
+    pub x: String,
+    /// The training lines' value to draw (fine-tuning: `teacher_loss` or `sample_loss`).
+    #[arg(long, default_value = "loss")]
+    pub train: String,
+    /// The validation lines' value to draw (pre-training: `sap_accuracy`; fine-tuning: `sr`).
+    #[arg(long, default_value = "loss")]
+    pub val: String,
+}
+
+pub fn curves(args: &CurvesArgs) -> anyhow::Result<()> {
+    let keys = LogKeys { x: &args.x, train: &args.train, validation: &args.val };
+    let log = args.run.join(LOG_FILE);
+    let (train, validation) = read_log_curves(&log, &keys).with_context(|| format!("reading {}", log.display()))?;
+    if train.is_empty() && validation.is_empty() {
+        anyhow::bail!("{}: no line has {:?} and {:?} or {:?}", log.display(), args.x, args.train, args.val);
+    }
+    let name = args.run.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let title = args.title.clone().unwrap_or(name);
+    let (train_label, validation_label) = (format!("training {}", args.train), format!("validation {}", args.val));
+    let out = args.run.join(CURVES_FILE);
+    write_curves(
+        &out,
+        &Curves {
+            title: &title,
+            train_label: &train_label,
+            train: &train,
+            validation_label: &validation_label,
+            validation: &validation,
+        },
+    )?;
+    println!("{}: {} training and {} validation points", display(&out), train.len(), validation.len());
+    Ok(())
 }
 
 /// The imagination models `train imagine` trains, in order.
