@@ -28,6 +28,7 @@
 pub mod annotations;
 pub mod connectivity;
 mod error;
+mod fast_hash;
 pub mod inputs;
 pub mod metrics;
 pub mod numpy;

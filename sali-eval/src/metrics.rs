@@ -3,14 +3,15 @@
 //! The two protocols differ in which ids they score, in how TL and SPL are computed and in what they refuse; see
 //! [`Protocol`] and the crate docs. Both report nDTW, SDTW and CLS with DUET's definitions (`eval_utils.py`).
 
-use std::collections::{HashMap, HashSet};
+use std::sync::Arc;
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::annotations::{Annotations, Instruction, ObjectVisibility, Task};
-use crate::connectivity::{Connectivity, NodeIndex, ScanGraph};
+use crate::connectivity::{Connectivity, DijkstraWork, NodeIndex, ScanGraph};
 use crate::error::{EvalError, Result};
+use crate::fast_hash::{FxHashMap, FxHashSet};
 use crate::numpy;
 use crate::submission::{Prediction, Submission};
 
@@ -197,24 +198,63 @@ pub struct Evaluator<'a> {
     visibility: Option<&'a ObjectVisibility>,
 }
 
-/// A selected item whose ids all resolved.
+/// A selected item whose ids all resolved; its viewpoints are node indices in [`Selection::nodes`].
 struct Resolved<'a> {
     prediction: &'a Prediction,
     gt: &'a Instruction,
-    graph: &'a ScanGraph,
-    path: Vec<NodeIndex>,
-    reference: Vec<NodeIndex>,
+    /// Index of its scan in [`Selection::graphs`].
+    scan: u32,
+    /// `nodes[path.0..path.1]`: the trajectory.
+    path: (u32, u32),
+    /// `nodes[reference.0..reference.1]`: the annotated path (shared by the instructions of one episode).
+    reference: (u32, u32),
 }
 
-/// Distances from the sources an evaluation needs, per scan: `rows[a][b] = d[a][b]` (empty row = not a source).
+/// The resolved items with the node indices of their trajectories and annotated paths in one list, so that
+/// resolving allocates per scan and per episode, not per item.
+#[derive(Default)]
+struct Selection<'a> {
+    items: Vec<Resolved<'a>>,
+    graphs: Vec<&'a ScanGraph>,
+    nodes: Vec<NodeIndex>,
+    /// Scan id -> index in `graphs`.
+    scan_index: FxHashMap<&'a str, u32>,
+    /// Annotated path (by the address of the episode's shared `Arc`) -> its scan and node range.
+    references: FxHashMap<usize, (u32, (u32, u32))>,
+}
+
+impl Selection<'_> {
+    fn path(&self, r: &Resolved<'_>) -> &[NodeIndex] {
+        &self.nodes[r.path.0 as usize..r.path.1 as usize]
+    }
+
+    fn reference(&self, r: &Resolved<'_>) -> &[NodeIndex] {
+        &self.nodes[r.reference.0 as usize..r.reference.1 as usize]
+    }
+}
+
+/// Distances from the sources an evaluation needs in one scan: `d[a][b]` is `rows[row_of[a] * n + b]`, with
+/// `row_of[a] == u32::MAX` when `a` is not a source.
 struct Distances {
-    rows: Vec<Vec<f64>>,
+    n: usize,
+    row_of: Vec<u32>,
+    rows: Vec<f64>,
 }
 
 impl Distances {
     fn d(&self, a: NodeIndex, b: NodeIndex) -> f64 {
-        self.rows[a as usize][b as usize]
+        self.rows[self.row_of[a as usize] as usize * self.n + b as usize]
     }
+}
+
+/// Per-thread buffers of item scoring.
+#[derive(Default)]
+struct Scratch {
+    steps: Vec<f64>,
+    gt_steps: Vec<f64>,
+    prev: Vec<f64>,
+    cur: Vec<f64>,
+    per_node: Vec<f64>,
 }
 
 impl<'a> Evaluator<'a> {
@@ -237,14 +277,14 @@ impl<'a> Evaluator<'a> {
             });
         }
         let mut warnings = Vec::new();
-        let mut resolved = Vec::new();
+        let mut sel = Selection::default();
         match config.protocol {
             Protocol::Official => {
-                let expected: HashSet<&str> = self.annotations.official_ids().iter().map(String::as_str).collect();
+                let expected: FxHashSet<&str> = self.annotations.official_ids().iter().map(String::as_str).collect();
                 let mut remaining = expected.clone();
                 for p in &submission.predictions {
                     if remaining.remove(p.instr_id.as_str()) {
-                        resolved.push(self.resolve(p, config)?);
+                        self.resolve(p, config, &mut sel)?;
                     } else if expected.contains(p.instr_id.as_str()) {
                         warnings.push(Warning::Duplicate { instr_id: p.instr_id.clone(), protocol: config.protocol });
                     } else {
@@ -266,8 +306,8 @@ impl<'a> Evaluator<'a> {
                 }
             }
             Protocol::Duet => {
-                let scorable: HashSet<&str> = self.annotations.duet_ids().iter().map(String::as_str).collect();
-                let mut seen = HashSet::new();
+                let scorable: FxHashSet<&str> = self.annotations.duet_ids().iter().map(String::as_str).collect();
+                let mut seen = FxHashSet::default();
                 for p in &submission.predictions {
                     if !scorable.contains(p.instr_id.as_str()) {
                         return Err(EvalError::UnknownInstruction { instr_id: p.instr_id.clone() });
@@ -275,7 +315,7 @@ impl<'a> Evaluator<'a> {
                     if !seen.insert(p.instr_id.as_str()) {
                         warnings.push(Warning::Duplicate { instr_id: p.instr_id.clone(), protocol: config.protocol });
                     }
-                    resolved.push(self.resolve(p, config)?);
+                    self.resolve(p, config, &mut sel)?;
                 }
                 for id in self.annotations.duet_ids() {
                     if !seen.contains(id.as_str()) {
@@ -284,20 +324,24 @@ impl<'a> Evaluator<'a> {
                 }
             }
         }
-        if resolved.is_empty() {
+        if sel.items.is_empty() {
             return Err(EvalError::NothingToScore);
         }
-        let distances = self.distances(&resolved);
-        let items = resolved
+        let distances = distances(&sel);
+        let items = sel
+            .items
             .par_iter()
-            .map(|r| self.score_item(r, &distances[r.graph.scan()], config.protocol))
+            .map_init(Scratch::default, |scratch, r| {
+                self.score_item(r, &sel, &distances[r.scan as usize], config.protocol, scratch)
+            })
             .collect::<Result<Vec<_>>>()?;
         let summary = summarize(task, config.protocol, &items);
         Ok(Report { task, protocol: config.protocol, summary, items, warnings })
     }
 
-    /// Check one item as the evaluators do, in their order: start, known viewpoints, then adjacency.
-    fn resolve<'p>(&self, p: &'p Prediction, config: &EvalConfig) -> Result<Resolved<'p>>
+    /// Check one item as the evaluators do, in their order: start, known viewpoints, then adjacency; append it to
+    /// `sel`.
+    fn resolve<'p>(&self, p: &'p Prediction, config: &EvalConfig, sel: &mut Selection<'p>) -> Result<()>
     where
         'a: 'p,
     {
@@ -310,7 +354,23 @@ impl<'a> Evaluator<'a> {
             .annotations
             .get(instr_id)
             .ok_or_else(|| EvalError::UnknownInstruction { instr_id: instr_id.clone() })?;
-        let graph = self.connectivity.graph(&gt.scan)?;
+        // The episode's annotated path, when an earlier instruction of it resolved it already.
+        let episode = Arc::as_ptr(&gt.path).cast::<String>() as usize;
+        let known = sel.references.get(&episode).copied();
+        let scan = match known {
+            Some((scan, _)) => scan,
+            None => match sel.scan_index.get(&*gt.scan) {
+                Some(&scan) => scan,
+                None => {
+                    let graph = self.connectivity.graph(&gt.scan)?;
+                    let scan = sel.graphs.len() as u32;
+                    sel.graphs.push(graph);
+                    sel.scan_index.insert(&gt.scan, scan);
+                    scan
+                }
+            },
+        };
+        let graph = sel.graphs[scan as usize];
         let Some(first) = p.path.first() else {
             return Err(EvalError::EmptyTrajectory { instr_id: instr_id.clone() });
         };
@@ -328,8 +388,30 @@ impl<'a> Evaluator<'a> {
                 viewpoint: vp.clone(),
             })
         };
-        let reference = gt.path.iter().map(lookup).collect::<Result<Vec<_>>>()?;
-        let path = p.path.iter().map(lookup).collect::<Result<Vec<_>>>()?;
+        let reference = match known {
+            Some((_, range)) => range,
+            None => {
+                let start = sel.nodes.len() as u32;
+                for vp in gt.path.iter() {
+                    let node = lookup(vp)?;
+                    sel.nodes.push(node);
+                }
+                let range = (start, sel.nodes.len() as u32);
+                sel.references.insert(episode, (scan, range));
+                range
+            }
+        };
+        let start = sel.nodes.len();
+        for vp in &p.path {
+            match lookup(vp) {
+                Ok(node) => sel.nodes.push(node),
+                Err(e) => {
+                    sel.nodes.truncate(start);
+                    return Err(e);
+                }
+            }
+        }
+        let path = &sel.nodes[start..];
         if task == Task::R2r && config.protocol == Protocol::Official && !config.allow_jumps {
             for (w, pair) in path.windows(2).enumerate() {
                 if pair[0] != pair[1] && !graph.has_edge(pair[0], pair[1]) {
@@ -352,55 +434,23 @@ impl<'a> Evaluator<'a> {
                 });
             }
         }
-        Ok(Resolved { prediction: p, gt, graph, path, reference })
+        let path = (start as u32, sel.nodes.len() as u32);
+        sel.items.push(Resolved { prediction: p, gt, scan, path, reference });
+        Ok(())
     }
 
-    /// Dijkstra from every viewpoint that is the first index of a lookup (trajectory and reference viewpoints), each
-    /// stopped once the viewpoints it is looked up against (those of the items it appears in) are settled; sources in
-    /// parallel. This is far less than the all-pairs tables the Python evaluators build.
-    fn distances(&self, resolved: &[Resolved<'_>]) -> HashMap<String, Distances> {
-        // Per scan: source -> the nodes it is looked up against.
-        let mut targets: HashMap<&str, (&ScanGraph, Vec<Vec<NodeIndex>>)> = HashMap::new();
-        let mut nodes = Vec::new();
-        for r in resolved {
-            let entry = targets.entry(r.graph.scan()).or_insert_with(|| (r.graph, vec![Vec::new(); r.graph.len()]));
-            nodes.clear();
-            nodes.extend(r.path.iter().chain(&r.reference).copied());
-            nodes.sort_unstable();
-            nodes.dedup();
-            for &n in &nodes {
-                entry.1[n as usize].extend_from_slice(&nodes);
-            }
-        }
-        targets
-            .into_par_iter()
-            .map(|(scan, (graph, per_source))| {
-                let rows = per_source
-                    .into_par_iter()
-                    .enumerate()
-                    .map(|(s, mut wanted)| {
-                        if wanted.is_empty() {
-                            return Vec::new();
-                        }
-                        wanted.sort_unstable();
-                        wanted.dedup();
-                        let mut mask = vec![false; graph.len()];
-                        for &t in &wanted {
-                            mask[t as usize] = true;
-                        }
-                        graph.dijkstra_to(s as NodeIndex, Some(&mask))
-                    })
-                    .collect();
-                (scan.to_owned(), Distances { rows })
-            })
-            .collect()
-    }
-
-    fn score_item(&self, r: &Resolved<'_>, dist: &Distances, protocol: Protocol) -> Result<ItemScore> {
+    fn score_item(
+        &self,
+        r: &Resolved<'_>,
+        sel: &Selection<'_>,
+        dist: &Distances,
+        protocol: Protocol,
+        scratch: &mut Scratch,
+    ) -> Result<ItemScore> {
         let task = self.annotations.task();
         let d = |a: NodeIndex, b: NodeIndex| dist.d(a, b);
-        let path = &r.path;
-        let reference = &r.reference;
+        let path = sel.path(r);
+        let reference = sel.reference(r);
         let start = reference[0];
         let goal = *reference.last().unwrap_or(&start);
         let last = *path.last().unwrap_or(&start);
@@ -414,13 +464,16 @@ impl<'a> Evaluator<'a> {
                 oracle_error = e;
             }
         }
-        let steps_d: Vec<f64> = path.windows(2).map(|w| d(w[0], w[1])).collect();
+        let Scratch { steps, gt_steps, prev, cur, per_node } = scratch;
+        steps.clear();
+        steps.extend(path.windows(2).map(|w| d(w[0], w[1])));
         let trajectory_length = match protocol {
-            Protocol::Official => numpy::sum_sequential(steps_d.iter().copied()),
-            Protocol::Duet => numpy::sum(&steps_d),
+            Protocol::Official => numpy::sum_sequential(steps.iter().copied()),
+            Protocol::Duet => numpy::sum(steps),
         };
-        let gt_steps: Vec<f64> = reference.windows(2).map(|w| d(w[0], w[1])).collect();
-        let gt_length = numpy::sum(&gt_steps);
+        gt_steps.clear();
+        gt_steps.extend(reference.windows(2).map(|w| d(w[0], w[1])));
+        let gt_length = numpy::sum(gt_steps);
         let shortest_path_length = d(start, goal);
         let instr_id = &r.prediction.instr_id;
         for v in [nav_error, trajectory_length, gt_length, shortest_path_length] {
@@ -441,8 +494,9 @@ impl<'a> Evaluator<'a> {
             }
             Task::Reverie => {
                 let vis = self.visibility.expect("checked in evaluate");
+                let graph = sel.graphs[r.scan as usize];
                 let obj = r.gt.obj_id.as_deref().unwrap_or_default();
-                let seen = |n: NodeIndex| vis.is_visible(&r.gt.scan, r.graph.id(n), obj);
+                let seen = |n: NodeIndex| vis.is_visible(&r.gt.scan, graph.id(n), obj);
                 let pred = r.prediction.pred_obj_id.as_deref().unwrap_or("None");
                 (
                     f64::from(u8::from(seen(last))),
@@ -474,9 +528,9 @@ impl<'a> Evaluator<'a> {
         let spl = weight(success)?;
         let rgspl = rgs.map(weight).transpose()?;
 
-        let dtw = dtw(&d, path, reference);
+        let dtw = dtw(&d, path, reference, prev, cur);
         let ndtw = (-dtw / (ERROR_MARGIN * reference.len() as f64)).exp();
-        let cls = cls(&d, path, reference, &steps_d, &gt_steps);
+        let cls = cls(&d, path, reference, steps, gt_steps, per_node);
         Ok(ItemScore {
             instr_id: instr_id.clone(),
             scan: r.gt.scan.to_string(),
@@ -500,19 +554,104 @@ impl<'a> Evaluator<'a> {
     }
 }
 
+/// Dijkstra from every viewpoint that is the first index of a lookup (trajectory and reference viewpoints), each
+/// stopped once the viewpoints it is looked up against (those of the items it appears in) are settled; scans and
+/// sources in parallel, each thread reusing its search buffers. This is far less than the all-pairs tables the Python
+/// evaluators build.
+fn distances(sel: &Selection<'_>) -> Vec<Distances> {
+    let mut by_scan: Vec<Vec<&Resolved<'_>>> = vec![Vec::new(); sel.graphs.len()];
+    for r in &sel.items {
+        by_scan[r.scan as usize].push(r);
+    }
+    sel.graphs
+        .par_iter()
+        .zip(by_scan)
+        .map(|(graph, items)| {
+            let n = graph.len();
+            // The distinct nodes of each item, `item_nodes[item_start[i]..item_start[i + 1]]`.
+            let mut item_nodes: Vec<NodeIndex> = Vec::with_capacity(items.len() * 12);
+            let mut item_start = Vec::with_capacity(items.len() + 1);
+            item_start.push(0u32);
+            let mut count = vec![0u32; n + 1];
+            for r in &items {
+                let at = item_nodes.len();
+                item_nodes.extend_from_slice(sel.path(r));
+                item_nodes.extend_from_slice(sel.reference(r));
+                item_nodes[at..].sort_unstable();
+                let mut kept = at;
+                for k in at..item_nodes.len() {
+                    if k == at || item_nodes[k] != item_nodes[kept - 1] {
+                        item_nodes[kept] = item_nodes[k];
+                        count[item_nodes[kept] as usize] += 1;
+                        kept += 1;
+                    }
+                }
+                item_nodes.truncate(kept);
+                item_start.push(kept as u32);
+            }
+            // Node -> the items it appears in (compressed rows: `items_of[first[v]..first[v + 1]]`).
+            let mut first = vec![0u32; n + 1];
+            for v in 0..n {
+                first[v + 1] = first[v] + count[v];
+            }
+            let mut fill = first.clone();
+            let mut items_of = vec![0u32; item_nodes.len()];
+            for i in 0..items.len() {
+                for &v in &item_nodes[item_start[i] as usize..item_start[i + 1] as usize] {
+                    items_of[fill[v as usize] as usize] = i as u32;
+                    fill[v as usize] += 1;
+                }
+            }
+            let sources: Vec<NodeIndex> = (0..n as NodeIndex).filter(|&v| count[v as usize] > 0).collect();
+            let mut row_of = vec![u32::MAX; n];
+            for (row, &s) in sources.iter().enumerate() {
+                row_of[s as usize] = row as u32;
+            }
+            let mut rows = vec![f64::INFINITY; sources.len() * n];
+            rows.par_chunks_mut(n.max(1)).zip(&sources).for_each_init(
+                || (DijkstraWork::default(), vec![0u32; n], 0u32),
+                |(work, mark, generation), (row, &s)| {
+                    // Mark the nodes `s` is looked up against: those of every item it appears in.
+                    *generation += 1;
+                    let g = *generation;
+                    let mut wanted = 0;
+                    for &i in &items_of[first[s as usize] as usize..first[s as usize + 1] as usize] {
+                        for &v in &item_nodes[item_start[i as usize] as usize..item_start[i as usize + 1] as usize] {
+                            if mark[v as usize] != g {
+                                mark[v as usize] = g;
+                                wanted += 1;
+                            }
+                        }
+                    }
+                    graph.dijkstra_into(s, |v| mark[v as usize] == g, wanted, work, row);
+                },
+            );
+            Distances { n, row_of, rows }
+        })
+        .collect()
+}
+
 /// DUET `cal_dtw`: `D[i][j] = d[P_i][R_j] + min(D[i-1][j], D[i][j-1], D[i-1][j-1])`.
-fn dtw(d: &impl Fn(NodeIndex, NodeIndex) -> f64, prediction: &[NodeIndex], reference: &[NodeIndex]) -> f64 {
+fn dtw(
+    d: &impl Fn(NodeIndex, NodeIndex) -> f64,
+    prediction: &[NodeIndex],
+    reference: &[NodeIndex],
+    prev: &mut Vec<f64>,
+    cur: &mut Vec<f64>,
+) -> f64 {
     let m = reference.len();
-    let mut prev = vec![f64::INFINITY; m + 1];
+    prev.clear();
+    prev.resize(m + 1, f64::INFINITY);
     prev[0] = 0.0;
-    let mut cur = vec![f64::INFINITY; m + 1];
+    cur.clear();
+    cur.resize(m + 1, f64::INFINITY);
     for &p in prediction {
         cur[0] = f64::INFINITY;
         for (j, &r) in reference.iter().enumerate() {
             let best = prev[j + 1].min(cur[j]).min(prev[j]);
             cur[j + 1] = d(p, r) + best;
         }
-        std::mem::swap(&mut prev, &mut cur);
+        std::mem::swap(prev, cur);
     }
     prev[m]
 }
@@ -524,15 +663,14 @@ fn cls(
     reference: &[NodeIndex],
     prediction_steps: &[f64],
     reference_steps: &[f64],
+    per_node: &mut Vec<f64>,
 ) -> f64 {
-    let per_node: Vec<f64> = reference
-        .iter()
-        .map(|&u| {
-            let nearest = prediction.iter().map(|&v| d(u, v)).fold(f64::INFINITY, f64::min);
-            (-nearest / ERROR_MARGIN).exp()
-        })
-        .collect();
-    let coverage = numpy::mean(&per_node);
+    per_node.clear();
+    per_node.extend(reference.iter().map(|&u| {
+        let nearest = prediction.iter().map(|&v| d(u, v)).fold(f64::INFINITY, f64::min);
+        (-nearest / ERROR_MARGIN).exp()
+    }));
+    let coverage = numpy::mean(per_node);
     let expected = coverage * numpy::sum(reference_steps);
     let score = expected / (expected + (expected - numpy::sum(prediction_steps)).abs());
     coverage * score

@@ -1,12 +1,14 @@
 //! The navigation graph of one scan, built with the evaluators' rules, and networkx's Dijkstra on it.
 
-use std::collections::HashMap;
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
 use std::path::Path;
 
 use super::fast_reader::{FastRecord, fast_records};
 use super::records::{GraphRecord, ViewpointRecord};
 use super::serde_reader::{SerdeRecord, serde_records};
 use crate::error::{EvalError, Result, read_file};
+use crate::fast_hash::FxHashMap;
 
 /// Index of a viewpoint in its [`ScanGraph`].
 pub type NodeIndex = u32;
@@ -16,7 +18,7 @@ pub type NodeIndex = u32;
 pub struct ScanGraph {
     scan: String,
     ids: Vec<String>,
-    index: HashMap<String, NodeIndex>,
+    index: FxHashMap<String, NodeIndex>,
     positions: Vec<[f64; 3]>,
     /// Neighbours in networkx's insertion order, with edge weights.
     adjacency: Vec<Vec<(NodeIndex, f64)>>,
@@ -47,7 +49,7 @@ impl ScanGraph {
         let mut graph = ScanGraph {
             scan: scan.to_owned(),
             ids: Vec::new(),
-            index: HashMap::new(),
+            index: FxHashMap::default(),
             positions: Vec::new(),
             adjacency: Vec::new(),
         };
@@ -189,40 +191,47 @@ impl ScanGraph {
     /// [`Self::dijkstra`] that may stop once every node marked in `targets` is settled; the distances of settled
     /// nodes are the same, others may be left at `f64::INFINITY`.
     pub fn dijkstra_to(&self, source: NodeIndex, targets: Option<&[bool]>) -> Vec<f64> {
-        use std::cmp::Reverse;
-        use std::collections::BinaryHeap;
-
-        /// Heap key: distance, then push order (networkx breaks ties by a counter).
-        #[derive(PartialEq)]
-        struct Key(f64, u32);
-        impl Eq for Key {}
-        impl PartialOrd for Key {
-            fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
-                Some(self.cmp(other))
+        let mut dist = vec![f64::INFINITY; self.len()];
+        let mut work = DijkstraWork::default();
+        match targets {
+            Some(t) => {
+                let count = t.iter().filter(|&&x| x).count();
+                self.dijkstra_into(source, |v| t[v as usize], count, &mut work, &mut dist);
             }
+            None => self.dijkstra_into(source, |_| false, usize::MAX, &mut work, &mut dist),
         }
-        impl Ord for Key {
-            fn cmp(&self, other: &Self) -> std::cmp::Ordering {
-                self.0.total_cmp(&other.0).then(self.1.cmp(&other.1))
-            }
-        }
+        dist
+    }
 
+    /// The search of [`Self::dijkstra_to`] into `dist` (all `f64::INFINITY`, one entry per node), stopping once
+    /// `target_count` nodes for which `is_target` holds are settled; `work` is scratch space reused across calls.
+    pub(crate) fn dijkstra_into(
+        &self,
+        source: NodeIndex,
+        is_target: impl Fn(NodeIndex) -> bool,
+        target_count: usize,
+        work: &mut DijkstraWork,
+        dist: &mut [f64],
+    ) {
         let n = self.len();
-        let mut dist = vec![f64::INFINITY; n];
-        let mut done = vec![false; n];
-        let mut seen = vec![f64::INFINITY; n];
-        let mut heap = BinaryHeap::new();
+        work.start(n);
+        let DijkstraWork { stamp, seen, heap, generation } = work;
+        let generation = *generation;
+        // `stamp[v]`: `generation` once v is reached (then `seen[v]` is its best tentative distance), `generation + 1`
+        // once settled; older values mean neither in this search.
+        let settled = generation + 1;
         let mut counter = 0u32;
-        let mut remaining = targets.map_or(usize::MAX, |t| t.iter().filter(|&&x| x).count());
+        let mut remaining = target_count;
+        stamp[source as usize] = generation;
         seen[source as usize] = 0.0;
         heap.push(Reverse((Key(0.0, counter), source)));
         while let Some(Reverse((Key(d, _), v))) = heap.pop() {
-            if done[v as usize] {
+            if stamp[v as usize] == settled {
                 continue;
             }
-            done[v as usize] = true;
+            stamp[v as usize] = settled;
             dist[v as usize] = d;
-            if targets.is_some_and(|t| t[v as usize]) {
+            if remaining != usize::MAX && is_target(v) {
                 remaining -= 1;
                 if remaining == 0 {
                     break;
@@ -230,13 +239,58 @@ impl ScanGraph {
             }
             for &(u, w) in &self.adjacency[v as usize] {
                 let vu = d + w;
-                if !done[u as usize] && vu < seen[u as usize] {
+                let su = stamp[u as usize];
+                if su == settled {
+                    continue;
+                }
+                let best = if su == generation { seen[u as usize] } else { f64::INFINITY };
+                if vu < best {
+                    stamp[u as usize] = generation;
                     seen[u as usize] = vu;
                     counter += 1;
                     heap.push(Reverse((Key(vu, counter), u)));
                 }
             }
         }
-        dist
+        heap.clear();
+    }
+}
+
+/// Heap key of the Dijkstra search: distance, then push order (networkx breaks ties by a counter).
+#[derive(Debug, PartialEq)]
+struct Key(f64, u32);
+impl Eq for Key {}
+impl PartialOrd for Key {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+impl Ord for Key {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        self.0.total_cmp(&other.0).then(self.1.cmp(&other.1))
+    }
+}
+
+/// Scratch space of [`ScanGraph::dijkstra_into`], so that many searches on one graph allocate nothing.
+#[derive(Debug, Default)]
+pub(crate) struct DijkstraWork {
+    stamp: Vec<u32>,
+    seen: Vec<f64>,
+    heap: BinaryHeap<Reverse<(Key, NodeIndex)>>,
+    generation: u32,
+}
+
+impl DijkstraWork {
+    /// Begin a search on a graph of `n` nodes: a fresh generation (two stamps per search), clearing on wrap-around.
+    fn start(&mut self, n: usize) {
+        if self.stamp.len() < n {
+            self.stamp.resize(n, 0);
+            self.seen.resize(n, f64::INFINITY);
+        }
+        if self.generation >= u32::MAX - 2 {
+            self.stamp.fill(0);
+            self.generation = 0;
+        }
+        self.generation += 2;
     }
 }

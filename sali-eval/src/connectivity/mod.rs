@@ -19,6 +19,7 @@ use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
 
+pub(crate) use graph::DijkstraWork;
 pub use graph::{NodeIndex, ScanGraph};
 pub use records::{LeanFields, ViewpointRecord, read_records};
 
