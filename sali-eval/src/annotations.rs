@@ -1,6 +1,7 @@
 //! R2R and REVERIE annotation files, REVERIE object visibility (`BBoxes.json`), and the instruction ids each
 //! protocol expects.
 
+use std::borrow::Cow;
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::Path;
 use std::sync::Arc;
@@ -8,6 +9,7 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{EvalError, Result, parse_json, read_file};
+use crate::fast_hash::{FxHashMap, FxHashSet};
 
 /// One entry of `R2R_<split>.json` (the schema of the released files; test episodes have no `distance`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -175,7 +177,7 @@ pub struct Annotations {
     /// Ids DUET builds (every instruction with a gt path), in file order.
     duet: Vec<String>,
     /// Ground truth by instruction id (official and DUET ids share one table; they coincide where both exist).
-    by_id: HashMap<String, Instruction>,
+    by_id: FxHashMap<String, Instruction>,
 }
 
 impl Annotations {
@@ -183,21 +185,27 @@ impl Annotations {
     /// instruction is never scored); DUET ids are `{path_id}_{k}` for every instruction of a path of at least two
     /// viewpoints.
     pub fn r2r(episodes: &[R2rEpisode]) -> Self {
+        Self::r2r_from(episodes.iter().map(|ep| (ep.scan.as_str(), ep.path_id, &ep.path[..], &ep.instructions[..])))
+    }
+
+    /// [`Self::r2r`] over `(scan, path_id, path, instructions)` of each episode, borrowed from whichever reader.
+    fn r2r_from<'e, S: AsRef<str> + 'e>(episodes: impl Iterator<Item = (&'e str, u64, &'e [S], &'e [S])>) -> Self {
         let mut ann = Self::empty(Task::R2r);
+        let mut scans: FxHashMap<&str, Arc<str>> = FxHashMap::default();
         // The official evaluator keys gt by path_id, so a later episode with the same path_id replaces an earlier one.
-        for ep in episodes {
-            let scan: Arc<str> = ep.scan.as_str().into();
-            let path: Arc<[String]> = ep.path.as_slice().into();
-            let scorable_by_duet = ep.path.len() > 1;
-            for k in 0..ep.instructions.len().max(3) {
-                let instr_id = format!("{}_{k}", ep.path_id);
+        for (scan, path_id, path, instructions) in episodes {
+            let scan = scans.entry(scan).or_insert_with(|| scan.into()).clone();
+            let path: Arc<[String]> = path.iter().map(|vp| vp.as_ref().to_owned()).collect();
+            let scorable_by_duet = path.len() > 1;
+            for k in 0..instructions.len().max(3) {
+                let instr_id = format!("{path_id}_{k}");
                 if k < 3 {
                     ann.official.push(instr_id.clone());
                 }
-                if scorable_by_duet && k < ep.instructions.len() {
+                if scorable_by_duet && k < instructions.len() {
                     ann.duet.push(instr_id.clone());
                 }
-                let text: Arc<str> = ep.instructions.get(k).map_or("", String::as_str).into();
+                let text: Arc<str> = instructions.get(k).map_or("", S::as_ref).into();
                 let ins = Instruction {
                     instr_id: instr_id.clone(),
                     scan: scan.clone(),
@@ -240,24 +248,31 @@ impl Annotations {
     }
 
     fn empty(task: Task) -> Self {
-        Self { task, official: Vec::new(), duet: Vec::new(), by_id: HashMap::new() }
+        Self { task, official: Vec::new(), duet: Vec::new(), by_id: FxHashMap::default() }
     }
 
     fn dedup_ids(&mut self) {
         for ids in [&mut self.official, &mut self.duet] {
-            let mut seen = HashSet::new();
-            ids.retain(|id| seen.insert(id.clone()));
+            let mut seen = FxHashSet::default();
+            let keep: Vec<bool> = ids.iter().map(|id| seen.insert(id.as_str())).collect();
+            drop(seen);
+            let mut keep = keep.into_iter();
+            ids.retain(|_| keep.next().unwrap_or(true));
         }
     }
 
     /// Load one or more `R2R_<split>.json` files.
     pub fn load_r2r(paths: &[&Path]) -> Result<Self> {
+        let files = paths.iter().map(|path| read_file(path)).collect::<Result<Vec<_>>>()?;
         let mut episodes = Vec::new();
-        for path in paths {
-            let bytes = read_file(path)?;
-            episodes.append(&mut parse_r2r(path, &bytes)?);
+        for (path, bytes) in paths.iter().zip(&files) {
+            episodes.append(&mut parse_r2r_borrowed(path, bytes)?);
         }
-        Ok(Self::r2r(&episodes))
+        Ok(Self::r2r_borrowed(&episodes))
+    }
+
+    fn r2r_borrowed(episodes: &[BorrowedR2rEpisode<'_>]) -> Self {
+        Self::r2r_from(episodes.iter().map(|ep| (&*ep.scan, ep.path_id, &ep.path[..], &ep.instructions[..])))
     }
 
     /// Load one or more `REVERIE_<split>.json` files.
@@ -272,7 +287,7 @@ impl Annotations {
 
     /// Parse the bytes of one `R2R_<split>.json` (`path` names it in errors).
     pub fn r2r_from_json_bytes(path: &Path, bytes: &[u8]) -> Result<Self> {
-        Ok(Self::r2r(&parse_r2r(path, bytes)?))
+        Ok(Self::r2r_borrowed(&parse_r2r_borrowed(path, bytes)?))
     }
 
     /// Parse the bytes of one `REVERIE_<split>.json` (`path` names it in errors).
@@ -309,8 +324,37 @@ impl Annotations {
     }
 }
 
-fn parse_r2r(path: &Path, bytes: &[u8]) -> Result<Vec<R2rEpisode>> {
-    let eps: Vec<R2rEpisode> = parse_json(path, bytes)?;
+/// [`R2rEpisode`] with its strings borrowed from the file where they have no escapes: the same fields, so the same
+/// files are accepted and refused with the same errors, with fewer copies of the instruction texts and ids.
+#[derive(Deserialize)]
+struct BorrowedR2rEpisode<'a> {
+    #[serde(default)]
+    #[allow(dead_code)]
+    distance: Option<f64>,
+    #[serde(borrow)]
+    scan: Cow<'a, str>,
+    path_id: u64,
+    #[serde(borrow)]
+    path: Vec<Text<'a>>,
+    #[allow(dead_code)]
+    heading: f64,
+    #[serde(borrow)]
+    instructions: Vec<Text<'a>>,
+}
+
+/// A string borrowed from the file when it has no escapes (serde borrows only a `Cow` field, not a `Vec`'s items).
+#[derive(Deserialize)]
+#[serde(transparent)]
+struct Text<'a>(#[serde(borrow)] Cow<'a, str>);
+
+impl AsRef<str> for Text<'_> {
+    fn as_ref(&self) -> &str {
+        &self.0
+    }
+}
+
+fn parse_r2r_borrowed<'a>(path: &Path, bytes: &'a [u8]) -> Result<Vec<BorrowedR2rEpisode<'a>>> {
+    let eps: Vec<BorrowedR2rEpisode<'a>> = parse_json(path, bytes)?;
     check_paths(path, eps.iter().map(|e| (e.path_id.to_string(), e.path.len())))?;
     Ok(eps)
 }

@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use crate::error::{EvalError, Result, parse_json, read_file};
+use crate::fast_submission::fast_submission;
 
 /// How to read `trajectory`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -222,7 +223,7 @@ fn step_shape(step: &[Elem]) -> Option<StepShape> {
 }
 
 /// Python's `str()` of a JSON scalar, so that `objId == str(predObjId)` compares as the evaluators do.
-fn python_str(v: &Value) -> String {
+pub(crate) fn python_str(v: &Value) -> String {
     match v {
         Value::Null => "None".to_owned(),
         Value::Bool(true) => "True".to_owned(),
@@ -243,8 +244,7 @@ impl Submission {
     /// Read a submission file.
     pub fn load(path: &Path, format: SubmissionFormat) -> Result<Self> {
         let bytes = read_file(path)?;
-        let raw: Vec<RawItem> = parse_json(path, &bytes)?;
-        Self::from_raw(path, raw, format)
+        Self::from_json_bytes(path, &bytes, format)
     }
 
     /// Parse a submission from JSON text (`origin` names it in errors).
@@ -253,7 +253,17 @@ impl Submission {
     }
 
     /// Parse a submission from the bytes of a file (`origin` names it in errors).
+    /// Plain files go through the fast reader; anything it declines (escapes, other keys, errors) through serde_json.
     pub fn from_json_bytes(origin: &Path, bytes: &[u8], format: SubmissionFormat) -> Result<Self> {
+        match fast_submission(bytes, format) {
+            Some(submission) => Ok(submission),
+            None => Self::from_json_bytes_serde(origin, bytes, format),
+        }
+    }
+
+    /// [`Self::from_json_bytes`] through serde_json alone. For differential tests and fuzzing.
+    #[doc(hidden)]
+    pub fn from_json_bytes_serde(origin: &Path, bytes: &[u8], format: SubmissionFormat) -> Result<Self> {
         let raw: Vec<RawItem> = parse_json(origin, bytes)?;
         Self::from_raw(origin, raw, format)
     }
@@ -398,6 +408,51 @@ mod tests {
             Err(EvalError::Json { line, column, .. }) => assert_eq!((line, column), (2, 27)),
             other => panic!("expected a JSON error, got {other:?}"),
         }
+    }
+
+    /// The fast reader gives what serde gives, or declines: on every input the two paths agree, errors included.
+    #[test]
+    fn fast_reader_agrees_with_serde() {
+        let cases = [
+            r#"[{"instr_id": "1_0", "trajectory": [["a", 0.5, 0], ["b", 1, -2.5e-3]]}]"#,
+            r#" [ { "trajectory" : [ [ "a" ] , [ "b" , "c" ] , [ ] ] , "instr_id" : "1_0" } ] "#,
+            r#"[{"instr_id": "1_0", "trajectory": []}, {"instr_id": "1_1", "trajectory": [["a"]]}]"#,
+            r#"[{"instr_id": "1_2_0", "trajectory": [["a"]], "predObjId": 215, "pred_objid": "7"}]"#,
+            r#"[{"instr_id": "1_2_0", "trajectory": [["a"]], "pred_objid": 2.0}, {"instr_id": "x", "trajectory": [["a"]], "predObjId": null}]"#,
+            r#"[{"instr_id": "1_2_0", "trajectory": [["a"]], "predObjId": true}]"#,
+            r#"[]"#,
+            // Declined by the fast reader: serde decides.
+            r#"[{"instr_id": "1_0", "trajectory": [["\u0061", 0, 0]]}]"#,
+            r#"[{"instr_id": "1_0", "trajectory": [["a", 0, 0]], "extra": {"k": [1]}}]"#,
+            r#"[{"instr_id": "1_0", "trajectory": [["a", 1e999, 0]]}]"#,
+            r#"[{"instr_id": "1_0", "trajectory": [["a", 1e-999, 0]]}]"#,
+            r#"[{"instr_id": "1_0", "trajectory": [["a", 01, 0]]}]"#,
+            r#"[{"instr_id": "1_0", "instr_id": "1_1", "trajectory": [["a"]]}]"#,
+            r#"[{"instr_id": "1_0", "trajectory": [["a", 0.1, 0], ["b", "c"]]}]"#,
+            r#"[{"instr_id": "1_0", "trajectory": [["a", 0.1, 0], []]}]"#,
+            r#"[{"instr_id": "1_0", "trajectory": [[1, 2]]}]"#,
+            r#"[{"instr_id": "1_0", "trajectory": [["a", true]]}]"#,
+            r#"[{"instr_id": 7, "trajectory": [["a"]]}]"#,
+            r#"[{"instr_id": "1_0"}]"#,
+            r#"[{"instr_id": "1_0", "trajectory": [["a"]], "predObjId": [1]}]"#,
+            r#"[{"instr_id": "1_0", "trajectory": [["a"]]}] x"#,
+            r#"[{"instr_id": "1_0", "trajectory": [["a"]],}]"#,
+        ];
+        for text in cases {
+            for format in SubmissionFormat::ALL {
+                let fast = Submission::from_json_bytes(Path::new("s.json"), text.as_bytes(), format);
+                let slow = Submission::from_json_bytes_serde(Path::new("s.json"), text.as_bytes(), format);
+                match (fast, slow) {
+                    (Ok(a), Ok(b)) => assert_eq!(a, b, "{text} {format:?}"),
+                    (Err(a), Err(b)) => assert_eq!(a.to_string(), b.to_string(), "{text} {format:?}"),
+                    (a, b) => panic!("{text} {format:?}: fast {a:?}, serde {b:?}"),
+                }
+            }
+        }
+        // The plain cases are read by the fast reader itself.
+        assert!(fast_submission(cases[0].as_bytes(), SubmissionFormat::Auto).is_some());
+        assert!(fast_submission(cases[5].as_bytes(), SubmissionFormat::Auto).is_some());
+        assert!(fast_submission(cases[7].as_bytes(), SubmissionFormat::Auto).is_none());
     }
 
     #[test]
