@@ -30,7 +30,17 @@ impl FastRecord<'_> {
 /// file or reports the error with its position. Numbers are validated against JSON's grammar and converted with
 /// `str::parse::<f64>`, which rounds correctly like Python's `float()`.
 pub(super) fn fast_records(b: &[u8]) -> Option<Vec<FastRecord<'_>>> {
-    let mut r = Reader { b, i: 0 };
+    read_records(b, true)
+}
+
+/// [`fast_records`] for the graph, which reads only the translation of each pose: the other 13 entries are checked
+/// against JSON's grammar but left at 0 instead of being converted.
+pub(super) fn fast_graph_records(b: &[u8]) -> Option<Vec<FastRecord<'_>>> {
+    read_records(b, false)
+}
+
+fn read_records(b: &[u8], full_pose: bool) -> Option<Vec<FastRecord<'_>>> {
+    let mut r = Reader { b, i: 0, full_pose, row_len: 0 };
     let mut out = Vec::new();
     r.ws();
     r.eat(b'[')?;
@@ -55,6 +65,10 @@ pub(super) fn fast_records(b: &[u8]) -> Option<Vec<FastRecord<'_>>> {
 struct Reader<'a> {
     b: &'a [u8],
     i: usize,
+    /// Convert every pose entry, not only the translation (3, 7, 11).
+    full_pose: bool,
+    /// Length of the last `unobstructed` list: every row of the matrix has the same, so it sizes the next one.
+    row_len: usize,
 }
 
 impl<'a> Reader<'a> {
@@ -101,6 +115,11 @@ impl<'a> Reader<'a> {
 
     /// A JSON number: `-?(0|[1-9][0-9]*)(\.[0-9]+)?([eE][+-]?[0-9]+)?`.
     fn number(&mut self) -> Option<f64> {
+        self.number_text()?.parse().ok()
+    }
+
+    /// The text of a JSON number, checked against the grammar.
+    fn number_text(&mut self) -> Option<&'a str> {
         let start = self.i;
         let digits = |r: &mut Self| {
             let s = r.i;
@@ -132,7 +151,33 @@ impl<'a> Reader<'a> {
                 return None;
             }
         }
-        std::str::from_utf8(&self.b[start..self.i]).ok()?.parse().ok()
+        std::str::from_utf8(&self.b[start..self.i]).ok()
+    }
+
+    /// `[x0, ..., x15]`: a pose, converting the entries the caller reads.
+    fn pose(&mut self) -> Option<[f64; 16]> {
+        let mut pose = [0.0; 16];
+        let mut k = 0;
+        self.eat(b'[')?;
+        loop {
+            self.ws();
+            if k == 16 {
+                return None;
+            }
+            if self.full_pose || matches!(k, 3 | 7 | 11) {
+                pose[k] = self.number()?;
+            } else {
+                self.number_text()?;
+            }
+            k += 1;
+            self.ws();
+            match self.next()? {
+                b',' => {}
+                b']' => break,
+                _ => return None,
+            }
+        }
+        (k == 16).then_some(pose)
     }
 
     /// `[true, false, ...]`, each value handed to `each`: the hot loop of the reader, on raw bytes.
@@ -178,27 +223,6 @@ impl<'a> Reader<'a> {
         }
     }
 
-    /// `[v, v, ...]` with `item` reading each value.
-    fn array<T>(&mut self, mut item: impl FnMut(&mut Self) -> Option<T>) -> Option<Vec<T>> {
-        self.eat(b'[')?;
-        let mut out = Vec::new();
-        self.ws();
-        if self.peek() == Some(b']') {
-            self.i += 1;
-            return Some(out);
-        }
-        loop {
-            self.ws();
-            out.push(item(self)?);
-            self.ws();
-            match self.next()? {
-                b',' => {}
-                b']' => return Some(out),
-                _ => return None,
-            }
-        }
-    }
-
     fn record(&mut self) -> Option<FastRecord<'a>> {
         self.eat(b'{')?;
         let (mut image_id, mut pose, mut included, mut unobstructed) = (None, None, None, None);
@@ -210,11 +234,12 @@ impl<'a> Reader<'a> {
             self.ws();
             match key {
                 "image_id" => image_id = Some(self.string()?),
-                "pose" => pose = Some(<[f64; 16]>::try_from(self.array(Self::number)?).ok()?),
+                "pose" => pose = Some(self.pose()?),
                 "included" => included = Some(self.boolean()?),
                 "unobstructed" => {
-                    let mut flags = Vec::new();
+                    let mut flags = Vec::with_capacity(self.row_len);
                     self.bools(|v| flags.push(v))?;
+                    self.row_len = flags.len();
                     unobstructed = Some(flags);
                 }
                 "visible" => self.bools(|_| {})?,

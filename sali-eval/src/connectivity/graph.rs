@@ -4,7 +4,7 @@ use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 use std::path::Path;
 
-use super::fast_reader::{FastRecord, fast_records};
+use super::fast_reader::{FastRecord, fast_graph_records};
 use super::records::{GraphRecord, ViewpointRecord};
 use super::serde_reader::{SerdeRecord, serde_records};
 use crate::error::{EvalError, Result, read_file};
@@ -127,7 +127,7 @@ impl ScanGraph {
     /// Parse the bytes of a `<scan>_connectivity.json` (`path` names it in errors): the fast reader, or serde_json
     /// when the fast reader declines.
     pub fn from_json_bytes(scan: &str, path: &Path, bytes: &[u8]) -> Result<Self> {
-        if let Some(records) = fast_records(bytes) {
+        if let Some(records) = fast_graph_records(bytes) {
             let records: Vec<GraphRecord<'_>> = records.iter().map(FastRecord::as_graph_record).collect();
             return Self::build(scan, &records, path);
         }
