@@ -191,6 +191,10 @@ impl Annotations {
     /// [`Self::r2r`] over `(scan, path_id, path, instructions)` of each episode, borrowed from whichever reader.
     fn r2r_from<'e, S: AsRef<str> + 'e>(episodes: impl Iterator<Item = (&'e str, u64, &'e [S], &'e [S])>) -> Self {
         let mut ann = Self::empty(Task::R2r);
+        let ids = 3 * episodes.size_hint().0;
+        ann.official.reserve(ids);
+        ann.duet.reserve(ids);
+        ann.by_id.reserve(ids);
         let mut scans: FxHashMap<&str, Arc<str>> = FxHashMap::default();
         // The official evaluator keys gt by path_id, so a later episode with the same path_id replaces an earlier one.
         for (scan, path_id, path, instructions) in episodes {

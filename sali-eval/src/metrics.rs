@@ -278,9 +278,13 @@ impl<'a> Evaluator<'a> {
         }
         let mut warnings = Vec::new();
         let mut sel = Selection::default();
+        sel.items.reserve(submission.predictions.len());
+        sel.nodes.reserve(16 * submission.predictions.len());
         match config.protocol {
             Protocol::Official => {
-                let expected: FxHashSet<&str> = self.annotations.official_ids().iter().map(String::as_str).collect();
+                let ids = self.annotations.official_ids();
+                let mut expected = FxHashSet::with_capacity_and_hasher(ids.len(), Default::default());
+                expected.extend(ids.iter().map(String::as_str));
                 let mut remaining = expected.clone();
                 for p in &submission.predictions {
                     if remaining.remove(p.instr_id.as_str()) {

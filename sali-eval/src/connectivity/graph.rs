@@ -224,8 +224,9 @@ impl ScanGraph {
         let mut remaining = target_count;
         stamp[source as usize] = generation;
         seen[source as usize] = 0.0;
-        heap.push(Reverse((Key(0.0, counter), source)));
-        while let Some(Reverse((Key(d, _), v))) = heap.pop() {
+        heap.push(heap_entry(0.0, counter, source));
+        while let Some(Reverse((bits, tag))) = heap.pop() {
+            let (d, v) = (f64::from_bits(bits), tag as NodeIndex);
             if stamp[v as usize] == settled {
                 continue;
             }
@@ -248,7 +249,7 @@ impl ScanGraph {
                     stamp[u as usize] = generation;
                     seen[u as usize] = vu;
                     counter += 1;
-                    heap.push(Reverse((Key(vu, counter), u)));
+                    heap.push(heap_entry(vu, counter, u));
                 }
             }
         }
@@ -256,19 +257,14 @@ impl ScanGraph {
     }
 }
 
-/// Heap key of the Dijkstra search: distance, then push order (networkx breaks ties by a counter).
-#[derive(Debug, PartialEq)]
-struct Key(f64, u32);
-impl Eq for Key {}
-impl PartialOrd for Key {
-    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
-        Some(self.cmp(other))
-    }
-}
-impl Ord for Key {
-    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
-        self.0.total_cmp(&other.0).then(self.1.cmp(&other.1))
-    }
+/// Heap entry of the Dijkstra search, ordered by distance, then push order (networkx breaks ties by a counter):
+/// `(distance bits, counter << 32 | node)`. Every pushed distance is finite and non-negative (`vu < best` fails for
+/// NaN and infinity, and weights are square roots), and for those the IEEE bits order as the values do, so integer
+/// comparisons give `total_cmp`'s order.
+type HeapEntry = Reverse<(u64, u64)>;
+
+fn heap_entry(distance: f64, counter: u32, node: NodeIndex) -> HeapEntry {
+    Reverse((distance.to_bits(), (u64::from(counter) << 32) | u64::from(node)))
 }
 
 /// Scratch space of [`ScanGraph::dijkstra_into`], so that many searches on one graph allocate nothing.
@@ -276,7 +272,7 @@ impl Ord for Key {
 pub(crate) struct DijkstraWork {
     stamp: Vec<u32>,
     seen: Vec<f64>,
-    heap: BinaryHeap<Reverse<(Key, NodeIndex)>>,
+    heap: BinaryHeap<HeapEntry>,
     generation: u32,
 }
 
