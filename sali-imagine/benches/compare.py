@@ -28,17 +28,20 @@ def load(path):
 
 def main(paths):
     runs = [load(p) for p in paths]
-    pairs, pending = [], []
-    for r in runs:
-        if r["peer"] == "torch":
-            pairs += [(p, r) for p in pending]
-            pending = []
-        else:
-            pending.append(r)
-    for prof in sorted({r["profile"] for r, _ in pairs}):
-        rounds = [(r, t) for r, t in pairs if r["profile"] == prof]
+    variant = lambda t: t.get("omp_wait_policy", "default")  # noqa: E731
+    pairs = []  # (rust, next torch run of each OMP_WAIT_POLICY)
+    for i, r in enumerate(runs):
+        if r["peer"] == "rust":
+            seen = set()
+            for t in runs[i + 1 :]:
+                if t["peer"] == "torch" and variant(t) not in seen:
+                    seen.add(variant(t))
+                    pairs.append((r, t))
+    for prof, var in sorted({(r["profile"], variant(t)) for r, t in pairs}):
+        rounds = [(r, t) for r, t in pairs if r["profile"] == prof and variant(t) == var]
         rust = [r for r, _ in rounds]
-        print(f"\n{prof} profile: Rust / PyTorch, medians (best-of), {len(rounds)} rounds")
+        print(f"\n{prof} profile against torch (OMP_WAIT_POLICY {var}): Rust / PyTorch, medians (best-of), "
+              f"{len(rounds)} rounds")
         head = " | ".join(f"round {i + 1}" for i in range(len(rounds)))
         print(f"| row | {head} | median of rounds | goal |")
         print("|---|" + "---:|" * (len(rounds) + 2))
@@ -58,7 +61,7 @@ def main(paths):
             print(f"| full tree per node (with splatting) / torch node | " + " | ".join(cells) + " | | |")
     print("\nabsolute medians, ms (per run, in order):")
     for r in runs:
-        tag = "torch" if r["peer"] == "torch" else f"rust-{r['profile']}"
+        tag = f"torch-{variant(r)}" if r["peer"] == "torch" else f"rust-{r['profile']}"
         vals = " ".join(f"{row.split('.')[0][:5]}.{row.split('.')[-1][:1]}={r[row]['median']:.1f}" for row in ROWS)
         extra = f" tree={r['tree_node']['median']:.1f}" if "tree_node" in r else ""
         print(f"  {tag:<13} {vals}{extra}")

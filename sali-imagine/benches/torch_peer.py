@@ -21,6 +21,7 @@ Prints a table and one line `JSON {...}` (milliseconds).
 import argparse
 import json
 import math
+import os
 import statistics
 import time
 
@@ -513,6 +514,8 @@ def main():
         print(f"{k:<14}{r['parameters']:>11,}{f[0]:>10.2f} /{f[1]:>7.2f}{s[0]:>11.2f} /{s[1]:>8.2f}")
     print(f"{'imagined node':<14}{'':>11}{node_t[0]:>10.2f} /{node_t[1]:>7.2f}")
     out = {"peer": "torch", "version": torch.__version__, "threads": torch.get_num_threads(), "runs": args.runs}
+    # OpenMP's default is to spin at barriers, which collapses on an oversubscribed host; PASSIVE sleeps.
+    out["omp_wait_policy"] = os.environ.get("OMP_WAIT_POLICY", "default")
     for k, r in rows.items():
         out[f"{k}.forward"] = {"best": round(r["forward"][0], 3), "median": round(r["forward"][1], 3)}
         out[f"{k}.step"] = {"best": round(r["step"][0], 3), "median": round(r["step"][1], 3)}
