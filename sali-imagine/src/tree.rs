@@ -160,14 +160,7 @@ impl ImaginationTree {
         if self.cfg.steps == 0 {
             return Ok(Vec::new());
         }
-        if history.is_empty() {
-            return Err(ImagineError::History { frame: 0, reason: "empty history".into() });
-        }
-        let start = history.len().saturating_sub(self.cfg.history);
-        let mut real = Vec::with_capacity(history.len() - start);
-        for (i, f) in history[start..].iter().enumerate() {
-            real.push(Arc::new(self.check_frame(start + i, f)?));
-        }
+        let real = self.real_frames(history)?;
         let mut splatter = Splatter::new(self.size);
         let mut nodes: Vec<ImaginedNode> = Vec::new();
         let mut frames: Vec<Arc<PanoFrame>> = Vec::new();
@@ -200,6 +193,41 @@ impl ImaginationTree {
             frontier = next;
         }
         Ok(nodes)
+    }
+
+    /// Imagines along a given chain: node 0 at `positions[0]` from the last K real frames of `history`, node i at
+    /// `positions[i]` from them plus node i − 1's imagined frame (imagined pixels fill only where no real point
+    /// lands) — the recurrence of [`Self::imagine`] with the positions given instead of proposed, as quality
+    /// evaluation along a path needs. Node i has step i + 1 and parent i − 1; the config's `steps`, cap and
+    /// waypoint source are not read. Node i's noise seed is the one [`Self::imagine`] gives its i-th created node,
+    /// so a one-neighbour tree whose step-2 proposal is `positions[1]` yields the same nodes.
+    pub fn imagine_chain(&self, history: &[PanoFrame], positions: &[Point3<f64>]) -> Result<Vec<ImaginedNode>> {
+        let real = self.real_frames(history)?;
+        let mut splatter = Splatter::new(self.size);
+        let mut nodes: Vec<ImaginedNode> = Vec::with_capacity(positions.len());
+        let mut parent: Option<Arc<PanoFrame>> = None;
+        for (i, p) in positions.iter().enumerate() {
+            let seed = mix(self.cfg.seed, i as u64);
+            let (pano, frame) = self.imagine_at(&real, parent.as_ref(), *p, seed, &mut splatter)?;
+            parent = Some(frame);
+            nodes.push(ImaginedNode {
+                position: *p,
+                parent: i.checked_sub(1),
+                step: i + 1,
+                neighbour: None,
+                panorama: pano,
+            });
+        }
+        Ok(nodes)
+    }
+
+    /// The last K frames of `history`, validated (an empty history is an error).
+    fn real_frames(&self, history: &[PanoFrame]) -> Result<Vec<Arc<PanoFrame>>> {
+        if history.is_empty() {
+            return Err(ImagineError::History { frame: 0, reason: "empty history".into() });
+        }
+        let start = history.len().saturating_sub(self.cfg.history);
+        history[start..].iter().enumerate().map(|(i, f)| Ok(Arc::new(self.check_frame(start + i, f)?))).collect()
     }
 
     /// Validates a real frame and keeps only its RGB channel (imagined frames carry RGB alone, and a history

@@ -758,6 +758,27 @@ mod tree {
     }
 
     #[test]
+    fn chain_follows_the_trees_recurrence() {
+        // A one-neighbour tree with a cap of one: its step-2 node is the chain [neighbour, proposal].
+        let cfg = TreeConfig { per_step_cap: 1, seed: 9, ..Default::default() };
+        let tree = ImaginationTree::new(models(true), cfg).unwrap();
+        let p = neighbours()[1];
+        let nodes = tree.imagine(&history(), &[p]).unwrap();
+        assert_eq!(nodes.len(), 2);
+        let chain = tree.imagine_chain(&history(), &[p, nodes[1].position]).unwrap();
+        assert_eq!(chain[0].panorama, nodes[0].panorama);
+        assert_eq!(chain[1].panorama, nodes[1].panorama);
+        assert_eq!((chain[0].parent, chain[0].step, chain[1].parent, chain[1].step), (None, 1, Some(0), 2));
+        // The parent's imagined frame fills pixels the real frames leave empty.
+        let alone = tree.imagine_chain(&history(), &[nodes[1].position]).unwrap();
+        let seen = |n: &ImaginedNode| n.panorama.guidance_valid.iter().filter(|v| **v).count();
+        assert!(seen(&chain[1]) >= seen(&alone[0]), "{} < {}", seen(&chain[1]), seen(&alone[0]));
+        assert!(tree.imagine_chain(&history(), &[]).unwrap().is_empty());
+        let e = tree.imagine_chain(&[], &[p]).unwrap_err();
+        assert!(matches!(e, ImagineError::History { frame: 0, .. }), "{e}");
+    }
+
+    #[test]
     fn bad_setups_are_typed_errors() {
         let e = ImaginationTree::new(models(false), TreeConfig::default()).unwrap_err();
         assert!(matches!(e, ImagineError::Config { model: "tree", field: "room", .. }), "{e}");

@@ -24,6 +24,15 @@ pub enum TrainError {
     /// A navigation graph could not be read.
     #[error(transparent)]
     Eval(#[from] sali_eval::EvalError),
+    /// An imagination model's weights directory is missing, malformed, or disagrees with its config or with the
+    /// other models (names the model, and the file or key).
+    #[error("{model} weights: {problem}")]
+    ImagineWeights {
+        /// The model directory (`inpaint`, `room-type`, `spade`, `waypoint`).
+        model: &'static str,
+        /// What is wrong.
+        problem: crate::imagine_quality::WeightsProblem,
+    },
     /// A tensor operation failed inside candle.
     #[error(transparent)]
     Candle(#[from] candle_core::Error),

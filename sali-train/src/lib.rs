@@ -11,6 +11,8 @@
 //!   models (history splatted into the next viewpoint, augmented; the panorama there and its room as targets);
 //!   [`WaypointBatches`] pairs a viewpoint's RGB-D panorama with CWP's heatmap of its graph neighbours;
 //!   [`train_inpaint`], [`train_room_type`] and [`train_waypoint`] train `sali-imagine`'s models the same way.
+//! * [`imagine_quality`] scores the trained imagination models ([`ImagineWeights`]) on held-out houses along R2R
+//!   paths, one and two steps ahead, beside the projection and copy baselines (paper Fig. 6).
 //! * [`extract_features`] runs a trained encoder over every viewpoint of a world (36 views + REVERIE object
 //!   crops) into one `sali_policy::FeatureFile`.
 //! * [`PolicyData`] builds DUET's pre-training batches (MLM, MRC, SAP, OG) from a world's annotated paths and its
@@ -26,6 +28,7 @@ mod checkpoint;
 mod error;
 mod features;
 mod imagine_data;
+mod imagine_quality;
 mod imagine_training;
 mod optim;
 mod policy_data;
@@ -41,6 +44,11 @@ pub use features::{FeatureConfig, FeatureStats, extract_features, read_bboxes};
 pub use imagine_data::{
     StructureBatch, StructureBatches, StructureDataConfig, StructurePair, WaypointBatch, WaypointBatches,
     WaypointDataConfig, WaypointSample, pano_frame, rgbd_planar, splat_history, target_structure,
+};
+pub use imagine_quality::{
+    IMAGINE_MODELS, ImageMetrics, ImagineWeights, PSNR_CAP_DB, Panorama, QualityConfig, QualityExample, QualityReport,
+    WaypointMetrics, WaypointReport, WeightsProblem, imagine_quality, mean_neighbour_distance, score,
+    world_object_weights,
 };
 pub use imagine_training::{
     ImagineReport, ImagineStep, InpaintTrainConfig, RoomTrainConfig, Schedule, WaypointTrainConfig, train_inpaint,

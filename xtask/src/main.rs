@@ -11,6 +11,7 @@ mod features;
 mod fuzz;
 mod gen_vocab;
 mod gen_world;
+mod imagine_quality;
 mod output;
 mod reproject;
 mod train;
@@ -50,6 +51,9 @@ enum Task {
     Train(train::TrainArgs),
     /// Precompute a world's view and REVERIE object features with a trained view encoder (one file per world).
     Features(features::FeaturesArgs),
+    /// Score the trained imagination models on a held-out split (paper Fig. 6): imagined vs real panoramas one and
+    /// two steps ahead, against the projection and copy baselines; waypoints against random directions.
+    ImagineQuality(imagine_quality::ImagineQualityArgs),
     /// Fuzz the readers of users' files (cargo-fuzz on nightly; `fuzz/`, outside the workspace).
     Fuzz(fuzz::FuzzArgs),
 }
@@ -81,6 +85,7 @@ fn main() -> std::process::ExitCode {
         Task::Train(args) => train::run(&args),
         Task::Features(args) => features::run(&args),
         Task::Fuzz(args) => fuzz::run(&args),
+        Task::ImagineQuality(args) => imagine_quality::run(&args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
