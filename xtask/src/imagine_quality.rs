@@ -243,7 +243,7 @@ fn class_colour(c: u8) -> [u8; 3] {
         return [0, 0, 0];
     }
     let h = (f64::from(c) * 0.618_033_988_75).fract();
-    hsv(h, if c % 2 == 0 { 0.55 } else { 0.85 }, if c % 3 == 0 { 0.7 } else { 0.95 })
+    hsv(h, if c.is_multiple_of(2) { 0.55 } else { 0.85 }, if c.is_multiple_of(3) { 0.7 } else { 0.95 })
 }
 
 /// Depth from near orange to far violet (0–8 m; farther is violet); no return black.
