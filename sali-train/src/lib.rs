@@ -13,6 +13,8 @@
 //!   [`train_inpaint`], [`train_room_type`] and [`train_waypoint`] train `sali-imagine`'s models the same way;
 //!   [`SpadeBatches`] adds the history's colour, and [`train_spade`] trains the SPADE generator against a
 //!   discriminator (hinge GAN, feature matching, L1, a perceptual term on the view encoder, an EMA).
+//! * [`imagine_quality`] scores the trained imagination models ([`ImagineWeights`]) on held-out houses along R2R
+//!   paths, one and two steps ahead, beside the projection and copy baselines (paper Fig. 6).
 //! * [`extract_features`] runs a trained encoder over every viewpoint of a world (36 views + REVERIE object
 //!   crops) into one `sali_policy::FeatureFile`.
 //! * [`PolicyData`] builds DUET's pre-training batches (MLM, MRC, SAP, OG) from a world's annotated paths and its
@@ -29,6 +31,7 @@ mod curves;
 mod error;
 mod features;
 mod imagine_data;
+mod imagine_quality;
 mod imagine_training;
 mod optim;
 mod perceptual;
@@ -48,6 +51,11 @@ pub use features::{FeatureConfig, FeatureStats, extract_features, read_bboxes};
 pub use imagine_data::{
     StructureBatch, StructureBatches, StructureDataConfig, StructurePair, WaypointBatch, WaypointBatches,
     WaypointDataConfig, WaypointSample, pano_frame, rgbd_planar, splat_history, splat_history_rgb, target_structure,
+};
+pub use imagine_quality::{
+    IMAGINE_MODELS, ImageMetrics, ImagineWeights, PSNR_CAP_DB, Panorama, QualityConfig, QualityExample, QualityReport,
+    WaypointMetrics, WaypointReport, WeightsProblem, imagine_quality, mean_neighbour_distance, score,
+    world_object_weights,
 };
 pub use imagine_training::{
     ImagineReport, ImagineStep, InpaintTrainConfig, RoomTrainConfig, Schedule, WaypointTrainConfig, train_inpaint,
