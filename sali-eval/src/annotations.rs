@@ -9,7 +9,7 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{EvalError, Result, parse_json, read_file};
-use crate::fast_hash::{FxHashMap, FxHashSet};
+use rustc_hash::{FxHashMap, FxHashSet};
 
 /// One entry of `R2R_<split>.json` (the schema of the released files; test episodes have no `distance`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -28,7 +28,6 @@
 pub mod annotations;
 pub mod connectivity;
 mod error;
-mod fast_hash;
 mod fast_submission;
 pub mod inputs;
 pub mod metrics;

@@ -11,9 +11,9 @@ use serde::{Deserialize, Serialize};
 use crate::annotations::{Annotations, Instruction, ObjectVisibility, Task};
 use crate::connectivity::{Connectivity, DijkstraWork, NodeIndex, ScanGraph};
 use crate::error::{EvalError, Result};
-use crate::fast_hash::{FxHashMap, FxHashSet};
 use crate::numpy;
 use crate::submission::{Prediction, Submission};
+use rustc_hash::{FxHashMap, FxHashSet};
 
 /// Success radius in metres; every comparison with it is strict (`<`).
 pub const ERROR_MARGIN: f64 = 3.0;

@@ -8,7 +8,7 @@ use super::fast_reader::{FastRecord, fast_graph_records};
 use super::records::{GraphRecord, ViewpointRecord};
 use super::serde_reader::{SerdeRecord, serde_records};
 use crate::error::{EvalError, Result, read_file};
-use crate::fast_hash::FxHashMap;
+use rustc_hash::FxHashMap;
 
 /// Index of a viewpoint in its [`ScanGraph`].
 pub type NodeIndex = u32;
