@@ -75,8 +75,11 @@ impl Default for LogKeys<'_> {
     }
 }
 
+/// `(step, value)` points of one curve.
+pub type Series = Vec<(f64, f64)>;
+
 /// The `(train, validation)` series of a JSONL log (as every loop of this crate writes it).
-pub fn read_log_curves(path: &Path, keys: &LogKeys<'_>) -> Result<(Vec<(f64, f64)>, Vec<(f64, f64)>)> {
+pub fn read_log_curves(path: &Path, keys: &LogKeys<'_>) -> Result<(Series, Series)> {
     let text = std::fs::read_to_string(path).map_err(|e| crate::error::io_err(path, e))?;
     let (mut train, mut validation) = (Vec::new(), Vec::new());
     for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
@@ -121,14 +124,12 @@ fn range(values: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
     Some((lo - pad, hi + pad))
 }
 
+/// A named, coloured line of a panel.
+type Line<'a> = (&'a str, &'a [(f64, f64)], RGBColor);
+
 type Area<'b> = DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>;
 
-fn panel(
-    area: &Area<'_>,
-    caption: &str,
-    series: &[(&str, &[(f64, f64)], RGBColor)],
-    labels: bool,
-) -> std::result::Result<(), String> {
+fn panel(area: &Area<'_>, caption: &str, series: &[Line<'_>], labels: bool) -> std::result::Result<(), String> {
     let all = || series.iter().flat_map(|(_, p, _)| p.iter());
     let (Some(xr), Some(yr)) = (range(all().map(|p| p.0)), range(all().map(|p| p.1))) else {
         return Ok(());

@@ -31,7 +31,7 @@ pub enum TrainError {
         /// The model directory (`inpaint`, `room-type`, `spade`, `waypoint`).
         model: &'static str,
         /// What is wrong.
-        problem: crate::imagine_quality::WeightsProblem,
+        problem: crate::imagine_weights::WeightsProblem,
     },
     /// A tensor operation failed inside candle.
     #[error(transparent)]

@@ -33,6 +33,7 @@ mod features;
 mod imagine_data;
 mod imagine_quality;
 mod imagine_training;
+mod imagine_weights;
 mod optim;
 mod perceptual;
 mod policy_data;
@@ -45,7 +46,7 @@ mod view_data;
 mod view_training;
 
 pub use checkpoint::{Manifest, Provenance, load_manifest, save_tensors};
-pub use curves::{CURVES_FILE, Curves, LogKeys, read_log_curves, write_curves};
+pub use curves::{CURVES_FILE, Curves, LogKeys, Series, read_log_curves, write_curves};
 pub use error::{Result, TrainError};
 pub use features::{FeatureConfig, FeatureStats, extract_features, read_bboxes};
 pub use imagine_data::{
@@ -53,14 +54,14 @@ pub use imagine_data::{
     WaypointDataConfig, WaypointSample, pano_frame, rgbd_planar, splat_history, splat_history_rgb, target_structure,
 };
 pub use imagine_quality::{
-    IMAGINE_MODELS, ImageMetrics, ImagineWeights, PSNR_CAP_DB, Panorama, QualityConfig, QualityExample, QualityReport,
-    WaypointMetrics, WaypointReport, WeightsProblem, imagine_quality, mean_neighbour_distance, score,
-    world_object_weights,
+    ImageMetrics, PSNR_CAP_DB, Panorama, QualityConfig, QualityExample, QualityReport, WaypointMetrics, WaypointReport,
+    imagine_quality, mean_neighbour_distance, score,
 };
 pub use imagine_training::{
     ImagineReport, ImagineStep, InpaintTrainConfig, RoomTrainConfig, Schedule, WaypointTrainConfig, train_inpaint,
     train_room_type, train_waypoint,
 };
+pub use imagine_weights::{IMAGINE_MODELS, ImagineWeights, WeightsProblem, world_object_weights};
 pub use perceptual::{EncoderPerceptual, LAYER_WEIGHTS, PerceptualBatch};
 pub use policy_data::{MlmVocab, PolicyData, PolicyDataConfig};
 pub use policy_finetune::{

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use sali_agent::TaskKind;
 use sali_train::{
-    CURVES_FILE, Curves, ImagineReport, InpaintTrainConfig, LOG_FILE, LogKeys, PolicyFinetuneConfig,
+    CURVES_FILE, Curves, IMAGINE_MODELS, ImagineReport, InpaintTrainConfig, LOG_FILE, LogKeys, PolicyFinetuneConfig,
     PolicyFinetuneInputs, PolicyPretrainConfig, PolicyPretrainInputs, Provenance, RoomTrainConfig, SpadeTrainConfig,
     ViewTrainConfig, WaypointTrainConfig, WorldViews, finetune_policy, load_pretrained, pretrain_policy,
     read_log_curves, train_inpaint, train_room_type, train_spade, train_view_encoder, train_waypoint, write_curves,
@@ -304,9 +304,6 @@ pub fn curves(args: &CurvesArgs) -> anyhow::Result<()> {
     println!("{}: {} training and {} validation points", display(&out), train.len(), validation.len());
     Ok(())
 }
-
-/// The imagination models `train imagine` trains, in order.
-const IMAGINE_MODELS: [&str; 4] = ["inpaint", "room-type", "spade", "waypoint"];
 
 fn imagine(model: &str, args: &ImagineArgs) -> anyhow::Result<()> {
     let world = WorldViews::open(&args.world).with_context(|| format!("reading world {}", args.world.display()))?;
