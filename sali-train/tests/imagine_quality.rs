@@ -6,14 +6,12 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use candle_core::{Device, Tensor};
-use candle_nn::VarMap;
 use sali_env::semantics::NUM_CLASSES;
 use sali_env::{PanoramaConfig, Split};
-use sali_imagine::{SpadeConfig, SpadeGenerator, trainable_vb};
 use sali_train::{
-    ImagineWeights, InpaintTrainConfig, MANIFEST_FILE, Manifest, PSNR_CAP_DB, Panorama, Provenance, QualityConfig,
-    RoomTrainConfig, TrainError, WaypointTrainConfig, WeightsProblem, WorldViews, imagine_quality, load_manifest,
-    score, train_inpaint, train_room_type, train_waypoint,
+    ImagineWeights, InpaintTrainConfig, MANIFEST_FILE, PSNR_CAP_DB, Panorama, Provenance, QualityConfig,
+    RoomTrainConfig, SpadeTrainConfig, TrainError, WaypointTrainConfig, WeightsProblem, WorldViews, imagine_quality,
+    load_manifest, score, train_inpaint, train_room_type, train_spade, train_waypoint,
 };
 
 fn world_dir() -> PathBuf {
@@ -25,29 +23,14 @@ fn world() -> &'static WorldViews {
     WORLD.get_or_init(|| WorldViews::open(&world_dir()).expect("the committed fixture world"))
 }
 
-/// Toy weights of all four models at 16 × 32: inpaint, room-type and waypoint trained two steps, SPADE a seeded
-/// init (its training lives elsewhere), each with a manifest whose `config.model` is the model's config.
+/// Toy weights of all four models at 16 × 32, each trained two steps, each with a manifest whose `config.model`
+/// is the model's config.
 fn write_tiny_weights(dir: &Path) {
     let provenance = Provenance { command: "test".into(), commit: "none".into(), world: world_dir() };
     train_inpaint(world(), &InpaintTrainConfig::tiny(2, 1), &provenance, Some(&dir.join("inpaint")), false).unwrap();
     train_room_type(world(), &RoomTrainConfig::tiny(2, 1), &provenance, Some(&dir.join("room-type")), false).unwrap();
     train_waypoint(world(), &WaypointTrainConfig::tiny(2, 1), &provenance, Some(&dir.join("waypoint")), false).unwrap();
-    let cfg = SpadeConfig { classes: NUM_CLASSES, height: 16, ..SpadeConfig::tiny() };
-    let varmap = VarMap::new();
-    SpadeGenerator::load(trainable_vb(&varmap, 3, &Device::Cpu), &cfg).unwrap();
-    let spade = dir.join("spade");
-    std::fs::create_dir_all(&spade).unwrap();
-    varmap.save(spade.join("model.safetensors")).unwrap();
-    Manifest {
-        model: "spade".into(),
-        seed: 3,
-        config: serde_json::json!({ "model": cfg }),
-        provenance,
-        metrics: Default::default(),
-        weights: "model.safetensors".into(),
-    }
-    .save(&spade.join(MANIFEST_FILE))
-    .unwrap();
+    train_spade(world(), &SpadeTrainConfig::tiny(2, 1), &provenance, Some(&dir.join("spade")), false).unwrap();
 }
 
 /// The toy weights, written once per test run (under the target directory, so `cargo xtask imagine-quality
@@ -89,6 +72,18 @@ fn check_metrics(what: &str, m: &serde_json::Value) {
             _ => (0.0..=1.0).contains(&v),
         };
         assert!(ok, "{what}.{k} = {v}");
+    }
+}
+
+#[test]
+fn the_committed_weights_load_as_one_set_at_the_trees_size() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/weights/imagine");
+    let weights = ImagineWeights::load(&dir, &Device::Cpu).expect("fixtures/weights/imagine");
+    assert_eq!(weights.height(), 64);
+    for model in ["inpaint", "room-type", "spade", "waypoint"] {
+        let m = load_manifest(&dir.join(model).join(MANIFEST_FILE)).unwrap();
+        assert_eq!(m.model, model);
+        assert!(m.metrics["best_val_loss"] < m.metrics["initial_val_loss"], "{model} learned: {:?}", m.metrics);
     }
 }
 
