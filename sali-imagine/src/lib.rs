@@ -34,6 +34,8 @@
 //! ```
 
 mod error;
+#[doc(hidden)]
+pub mod fuzzing;
 mod inpaint;
 mod nn;
 pub mod quality;

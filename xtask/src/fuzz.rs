@@ -45,10 +45,12 @@ const TARGETS: &[Target] = &[
     Target { name: "reverie", max_len: 32_768, reads: "REVERIE annotations" },
     Target { name: "bboxes", max_len: 16_384, reads: "REVERIE BBoxes.json" },
     Target { name: "submission", max_len: 16_384, reads: "submissions, standard and segments forms" },
+    Target { name: "submission_diff", max_len: 16_384, reads: "fast submission reader vs serde_json alone" },
     Target { name: "submission_eval", max_len: 16_384, reads: "submissions scored on fixtures/tiny" },
     Target { name: "house", max_len: 32_768, reads: "house JSON (world houses/<scan>.json)" },
     Target { name: "world_records", max_len: 65_536, reads: "full connectivity records (world reader)" },
     Target { name: "weights", max_len: 1 << 20, reads: "safetensors via Weights + each model's load" },
+    Target { name: "imagine_weights", max_len: 1 << 20, reads: "safetensors via each imagination model's load" },
     Target { name: "features", max_len: 16_384, reads: "per-world feature files (FeatureFile, every lookup)" },
     Target { name: "checkpoint", max_len: 16_384, reads: ".pt checkpoint (zip + pickle)" },
     Target { name: "png", max_len: 16_384, reads: "panorama PNGs (sali-projector RGB, depth, semantics)" },
@@ -154,7 +156,7 @@ fn seed(target: &str, root: &Path, corpus: &Path) -> anyhow::Result<()> {
             copy(&f, None)?;
         }
         "bboxes" => copy(&files(&tiny, &["BBoxes_tiny.json"]), None)?,
-        "submission" => {
+        "submission" | "submission_diff" => {
             let f = files(&tiny, &["submission_r2r.json", "submission_r2r_duet.json", "submission_reverie.json"]);
             for p in 0..3 {
                 copy(&f, Some(p))?;
@@ -196,6 +198,7 @@ fn seed(target: &str, root: &Path, corpus: &Path) -> anyhow::Result<()> {
             std::fs::remove_dir_all(&tmp).ok();
         }
         "features" => sali_policy::fuzzing::tiny_feature_file(&corpus.join("seed-tiny"))?,
+        "imagine_weights" => sali_imagine::fuzzing::write_tiny_models(&corpus.join("seed-tiny-models"))?,
         "checkpoint" => {}
         other => bail!("no seeds for {other}"),
     }
