@@ -87,7 +87,8 @@ pub fn class_colour(id: u8) -> [u8; 3] {
     }
 }
 
-fn hsv_to_rgb(h: f32, s: f32, v: f32) -> [u8; 3] {
+/// HSV (each in [0, 1]) to 8-bit RGB: the palettes of the project's pictures.
+pub fn hsv_to_rgb(h: f32, s: f32, v: f32) -> [u8; 3] {
     let i = (h * 6.0).floor();
     let f = h * 6.0 - i;
     let (p, q, t) = (v * (1.0 - s), v * (1.0 - f * s), v * (1.0 - (1.0 - f) * s));

@@ -105,6 +105,26 @@ pub(crate) fn mix(seed: u64, a: u64, b: u64) -> u64 {
     z ^ (z >> 31)
 }
 
+/// The R2R path samples of `split` (K history panoramas and the next viewpoint), for random access by index.
+pub(crate) fn path_samples(
+    world: &WorldViews,
+    split: Split,
+    history: usize,
+    height: usize,
+    seed: u64,
+) -> Result<ImaginationSamples<'_>> {
+    let icfg = ImaginationConfig {
+        history,
+        panorama: PanoramaConfig { height },
+        // Random access by index: the epoch length only bounds the iterator, which is not used.
+        samples_per_epoch: usize::MAX,
+        source: PathSource::R2r,
+        // The stream always renders neighbours; one is the fewest it allows.
+        max_neighbours: Some(1),
+    };
+    Ok(ImaginationSamples::new(world.data(), split, icfg, seed)?)
+}
+
 /// A seeded source of structure pairs over one split: batch `s` is a pure function of (seed, s).
 #[derive(Debug)]
 pub struct StructureBatches<'a> {
@@ -118,16 +138,7 @@ impl<'a> StructureBatches<'a> {
     /// Pairs from the R2R paths of `split`.
     pub fn new(world: &'a WorldViews, split: Split, cfg: StructureDataConfig, seed: u64) -> Result<Self> {
         cfg.validate()?;
-        let icfg = ImaginationConfig {
-            history: cfg.history,
-            panorama: PanoramaConfig { height: cfg.height },
-            // Random access by index: the epoch length only bounds the iterator, which is not used.
-            samples_per_epoch: usize::MAX,
-            source: PathSource::R2r,
-            // The stream always renders neighbours; one is the fewest it allows.
-            max_neighbours: Some(1),
-        };
-        let samples = ImaginationSamples::new(world.data(), split, icfg, seed)?;
+        let samples = path_samples(world, split, cfg.history, cfg.height, seed)?;
         Ok(Self { world, samples, cfg, seed })
     }
 

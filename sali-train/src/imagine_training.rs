@@ -56,7 +56,7 @@ impl Schedule {
         warmup_linear_decay(self.lr, self.warmup_steps, self.steps, self.final_lr_fraction, s)
     }
 
-    fn validate(&self, eval_every: usize, val_pairs: usize) -> Result<()> {
+    pub(crate) fn validate(&self, eval_every: usize, val_pairs: usize) -> Result<()> {
         if self.steps == 0 || eval_every == 0 || val_pairs == 0 {
             return Err(TrainError::Config("steps, eval_every and val_pairs must be positive".into()));
         }

@@ -10,13 +10,13 @@
 use candle_core::{Device, Tensor};
 use rand::{RngExt, SeedableRng};
 use rayon::prelude::*;
-use sali_env::{ImaginationConfig, ImaginationSamples, PanoramaConfig, PathSource, Split};
+use sali_env::{ImaginationSamples, Split};
 use sali_imagine::{Conditioning, Structure, structure_targets};
 use sali_projector::PanoSize;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, TrainError};
-use crate::imagine_data::{mix, splat_history_rgb, target_structure};
+use crate::imagine_data::{mix, path_samples, splat_history_rgb, target_structure};
 use crate::view_data::WorldViews;
 
 /// How SPADE pairs are drawn.
@@ -123,14 +123,7 @@ impl<'a> SpadeBatches<'a> {
             )));
         }
         PanoSize::new(cfg.height).map_err(|e| TrainError::Config(format!("spade data: height {}: {e}", cfg.height)))?;
-        let icfg = ImaginationConfig {
-            history: cfg.history,
-            panorama: PanoramaConfig { height: cfg.height },
-            samples_per_epoch: usize::MAX,
-            source: PathSource::R2r,
-            max_neighbours: Some(1),
-        };
-        let samples = ImaginationSamples::new(world.data(), split, icfg, seed)?;
+        let samples = path_samples(world, split, cfg.history, cfg.height, seed)?;
         Ok(Self { samples, cfg, seed })
     }
 

@@ -109,12 +109,7 @@ impl SpadeTrainConfig {
     }
 
     fn validate(&self) -> Result<()> {
-        if self.schedule.steps == 0 || self.eval_every == 0 || self.val_pairs == 0 {
-            return Err(TrainError::Config("spade: steps, eval_every and val_pairs must be positive".into()));
-        }
-        if !(self.schedule.lr.is_finite() && self.schedule.lr > 0.0) {
-            return Err(TrainError::Config(format!("spade: learning rate {} is not positive", self.schedule.lr)));
-        }
+        self.schedule.validate(self.eval_every, self.val_pairs)?;
         if !(self.discriminator_lr_ratio.is_finite() && self.discriminator_lr_ratio > 0.0) {
             return Err(TrainError::Config(format!(
                 "spade: discriminator_lr_ratio {} is not positive",

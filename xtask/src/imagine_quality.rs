@@ -222,28 +222,9 @@ fn text(img: &mut RgbImage, x0: u32, y0: u32, s: &str, colour: Rgb<u8>) {
     }
 }
 
+/// HSV to RGB (sali-env's, in f64 for the colour ramps here).
 fn hsv(h: f64, s: f64, v: f64) -> [u8; 3] {
-    let i = (h * 6.0).floor();
-    let f = h * 6.0 - i;
-    let (p, q, t) = (v * (1.0 - s), v * (1.0 - f * s), v * (1.0 - (1.0 - f) * s));
-    let (r, g, b) = match i as i64 % 6 {
-        0 => (v, t, p),
-        1 => (q, v, p),
-        2 => (p, v, t),
-        3 => (p, q, v),
-        4 => (t, p, v),
-        _ => (v, p, q),
-    };
-    [(r * 255.0) as u8, (g * 255.0) as u8, (b * 255.0) as u8]
-}
-
-/// The fixed semantic palette: void black, each class a golden-angle hue (neighbouring ids far apart).
-fn class_colour(c: u8) -> [u8; 3] {
-    if c == 0 {
-        return [0, 0, 0];
-    }
-    let h = (f64::from(c) * 0.618_033_988_75).fract();
-    hsv(h, if c.is_multiple_of(2) { 0.55 } else { 0.85 }, if c.is_multiple_of(3) { 0.7 } else { 0.95 })
+    sali_env::semantics::hsv_to_rgb(h as f32, s as f32, v as f32)
 }
 
 /// Depth from near orange to far violet (0–8 m; farther is violet); no return black.
@@ -269,7 +250,11 @@ impl Panel {
     }
 
     fn semantics(p: &Panorama) -> Self {
-        Self { w: 2 * p.height, h: p.height, px: p.semantics.iter().map(|&c| class_colour(c)).collect() }
+        Self {
+            w: 2 * p.height,
+            h: p.height,
+            px: p.semantics.iter().map(|&c| sali_env::semantics::class_colour(c)).collect(),
+        }
     }
 
     fn depth(p: &Panorama) -> Self {
