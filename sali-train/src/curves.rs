@@ -124,13 +124,14 @@ fn range(values: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
     Some((lo - pad, hi + pad))
 }
 
-/// A named, coloured line of a panel.
-type Line<'a> = (&'a str, &'a [(f64, f64)], RGBColor);
+/// A named, coloured line of a panel and its width in pixels (dense, jagged series take 1: plotters joins thick
+/// polylines with mitres, which spike at sharp turns).
+type Line<'a> = (&'a str, &'a [(f64, f64)], RGBColor, u32);
 
 type Area<'b> = DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>;
 
 fn panel(area: &Area<'_>, caption: &str, series: &[Line<'_>], labels: bool) -> std::result::Result<(), String> {
-    let all = || series.iter().flat_map(|(_, p, _)| p.iter());
+    let all = || series.iter().flat_map(|(_, p, _, _)| p.iter());
     let (Some(xr), Some(yr)) = (range(all().map(|p| p.0)), range(all().map(|p| p.1))) else {
         return Ok(());
     };
@@ -152,9 +153,9 @@ fn panel(area: &Area<'_>, caption: &str, series: &[Line<'_>], labels: bool) -> s
             .draw()
             .map_err(|e| e.to_string())?;
     }
-    for &(name, points, colour) in series {
+    for &(name, points, colour, width) in series {
         let drawn = chart
-            .draw_series(LineSeries::new(points.iter().copied(), colour.stroke_width(2)))
+            .draw_series(LineSeries::new(points.iter().copied(), colour.stroke_width(width)))
             .map_err(|e| e.to_string())?;
         if labels {
             drawn.label(name).legend(move |(x, y)| PathElement::new([(x, y), (x + 18, y)], colour.stroke_width(2)));
@@ -186,14 +187,14 @@ pub fn write_curves(path: &Path, curves: &Curves<'_>) -> Result<()> {
         panel(
             &top,
             &format!("{}: {}", curves.title, curves.train_label),
-            &[("per step", curves.train, light), (&format!("mean of {WINDOW}"), &smooth, BLUE)],
+            &[("per step", curves.train, light, 1), (&format!("mean of {WINDOW}"), &smooth, BLUE, 2)],
             labels,
         )
         .map_err(err)?;
         panel(
             &bottom,
-            &format!("{}: validation loss", curves.title),
-            &[("validation", curves.validation, RED)],
+            &format!("{}: {}", curves.title, curves.validation_label),
+            &[("validation", curves.validation, RED, 2)],
             labels,
         )
         .map_err(err)?;
