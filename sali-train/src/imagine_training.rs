@@ -67,6 +67,26 @@ impl Schedule {
     }
 }
 
+/// A model config's panorama height must be its data's.
+pub(crate) fn same_height(model: &str, model_height: usize, data_height: usize) -> Result<()> {
+    if model_height != data_height {
+        return Err(TrainError::Config(format!(
+            "{model} model height {model_height} differs from the data height {data_height}"
+        )));
+    }
+    Ok(())
+}
+
+/// A model reading or writing the world's semantics needs at least its classes.
+pub(crate) fn enough_classes(model: &str, classes: usize) -> Result<()> {
+    if classes < NUM_CLASSES {
+        return Err(TrainError::Config(format!(
+            "{model} model has {classes} classes; the world's semantics need {NUM_CLASSES}"
+        )));
+    }
+    Ok(())
+}
+
 /// Everything an inpaint run depends on (written into the manifest).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct InpaintTrainConfig {
@@ -114,18 +134,8 @@ impl InpaintTrainConfig {
 
     fn validate(&self) -> Result<()> {
         self.schedule.validate(self.eval_every, self.val_pairs)?;
-        if self.model.height != self.data.height {
-            return Err(TrainError::Config(format!(
-                "inpaint model height {} differs from the data height {}",
-                self.model.height, self.data.height
-            )));
-        }
-        if self.model.classes < NUM_CLASSES {
-            return Err(TrainError::Config(format!(
-                "inpaint model has {} classes; the world's semantics need {NUM_CLASSES}",
-                self.model.classes
-            )));
-        }
+        same_height("inpaint", self.model.height, self.data.height)?;
+        enough_classes("inpaint", self.model.classes)?;
         if !(0.0..=1.0).contains(&self.lambda) {
             return Err(TrainError::Config(format!("lambda {} is not in [0, 1]", self.lambda)));
         }
@@ -188,12 +198,7 @@ impl RoomTrainConfig {
 
     fn validate(&self) -> Result<()> {
         self.schedule.validate(self.eval_every, self.val_pairs)?;
-        if self.model.height != self.data.height {
-            return Err(TrainError::Config(format!(
-                "room model height {} differs from the data height {}",
-                self.model.height, self.data.height
-            )));
-        }
+        same_height("room", self.model.height, self.data.height)?;
         if self.model.classes < NUM_CLASSES || self.model.rooms != RoomType::ALL.len() {
             return Err(TrainError::Config(format!(
                 "room model has {} classes and {} rooms; the world has {NUM_CLASSES} and {}",
@@ -634,12 +639,7 @@ impl WaypointTrainConfig {
 
     fn validate(&self) -> Result<()> {
         self.schedule.validate(self.eval_every, self.val_viewpoints)?;
-        if self.model.height != self.data.height {
-            return Err(TrainError::Config(format!(
-                "waypoint model height {} differs from the data height {}",
-                self.model.height, self.data.height
-            )));
-        }
+        same_height("waypoint", self.model.height, self.data.height)?;
         Ok(())
     }
 }

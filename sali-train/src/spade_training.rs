@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::checkpoint::Provenance;
 use crate::error::{Result, TrainError};
-use crate::imagine_training::{FitVars, ImagineReport, Schedule, fit};
+use crate::imagine_training::{FitVars, ImagineReport, Schedule, enough_classes, fit, same_height};
 use crate::perceptual::EncoderPerceptual;
 use crate::spade_data::{SpadeBatch, SpadeBatches, SpadeDataConfig};
 use crate::view_data::WorldViews;
@@ -119,18 +119,8 @@ impl SpadeTrainConfig {
         if !(0.0..1.0).contains(&self.ema_decay) {
             return Err(TrainError::Config(format!("spade: ema_decay {} is not in [0, 1)", self.ema_decay)));
         }
-        if self.model.height != self.data.height {
-            return Err(TrainError::Config(format!(
-                "spade model height {} differs from the data height {}",
-                self.model.height, self.data.height
-            )));
-        }
-        if self.model.classes < NUM_CLASSES {
-            return Err(TrainError::Config(format!(
-                "spade model has {} classes; the world's semantics need {NUM_CLASSES}",
-                self.model.classes
-            )));
-        }
+        same_height("spade", self.model.height, self.data.height)?;
+        enough_classes("spade", self.model.classes)?;
         if self.discriminator.in_channels != 3 + self.model.structure_channels() {
             return Err(TrainError::Config(format!(
                 "spade discriminator reads {} channels; RGB ⊕ the generator's structure is {}",
