@@ -212,6 +212,54 @@ pub fn imagination_fusion(
     Ok(())
 }
 
+/// [`imagination_fusion`] on tensors, differentiable in both score tensors and `gamma [B]`: the training form.
+///
+/// The scatter of imagination scores onto their nearest navigable nodes becomes a host-built 0/1 matrix
+/// `A [B, Li, Lg]`, so `ŝ = s^r + γ · (s^i A)`; padding slots and nodes with no navigable node left (-1) have
+/// empty rows, so they add nothing, as on the host.
+pub fn imagination_fusion_tensors(
+    real_scores: &Tensor,
+    imag_scores: &Tensor,
+    gamma: &Tensor,
+    nearest_gmap_idx: &[Vec<i64>],
+    imag_masks: &[Vec<bool>],
+) -> Result<Tensor> {
+    let (b, lg) = real_scores.dims2()?;
+    let (bi, li) = imag_scores.dims2()?;
+    if bi != b || gamma.dims() != [b] || nearest_gmap_idx.len() != b || imag_masks.len() != b {
+        return Err(input_err(
+            "imagination fusion",
+            format!(
+                "real [{b}, {lg}], imagined [{bi}, {li}], gamma {:?}, {} index rows",
+                gamma.dims(),
+                nearest_gmap_idx.len()
+            ),
+        ));
+    }
+    let mut scatter = vec![0f32; b * li * lg];
+    for i in 0..b {
+        if nearest_gmap_idx[i].len() != li || imag_masks[i].len() != li {
+            return Err(input_err("imag_nearest_gmap_idx", format!("sample {i}: row lengths != Li {li}")));
+        }
+        for m in (0..li).filter(|&m| imag_masks[i][m]) {
+            let n = nearest_gmap_idx[i][m];
+            if n == -1 {
+                continue;
+            }
+            if n < 1 || n as usize >= lg {
+                return Err(input_err(
+                    "imag_nearest_gmap_idx",
+                    format!("sample {i}, imagination node {m}: gmap index {n} outside 1..{lg}"),
+                ));
+            }
+            scatter[(i * li + m) * lg + n as usize] = 1.0;
+        }
+    }
+    let a = Tensor::from_vec(scatter, (b, li, lg), real_scores.device())?;
+    let added = imag_scores.unsqueeze(1)?.matmul(&a)?.squeeze(1)?;
+    Ok((real_scores + added.broadcast_mul(&gamma.unsqueeze(1)?)?)?)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -276,6 +324,43 @@ mod tests {
             assert_eq!(out.local_logits.get(i).unwrap().to_vec1::<f32>().unwrap(), host.local_logits);
             assert_eq!(out.fused_logits.get(i).unwrap().to_vec1::<f32>().unwrap(), host.fused_logits, "sample {i}");
         }
+    }
+
+    #[test]
+    fn tensor_imagination_fusion_gives_the_host_fusion() {
+        use candle_core::{Device, Tensor};
+        let dev = Device::Cpu;
+        let real = [[0.5f32, 1.0, 2.0, -1.0], [0.1, 0.2, 0.3, 0.4]];
+        let imag = [[4.0f32, -2.0, 8.0, 100.0], [1.5, 2.5, -3.0, 9.0]];
+        let nearest = vec![vec![2i64, 2, 3, -2], vec![1, -1, 3, 3]];
+        let masks = vec![vec![true, true, true, false], vec![true, true, true, true]];
+        let gamma = [0.5f32, 0.25];
+        let out = imagination_fusion_tensors(
+            &Tensor::from_vec(real.concat(), (2, 4), &dev).unwrap(),
+            &Tensor::from_vec(imag.concat(), (2, 4), &dev).unwrap(),
+            &Tensor::from_vec(gamma.to_vec(), 2, &dev).unwrap(),
+            &nearest,
+            &masks,
+        )
+        .expect("tensor fusion");
+        for i in 0..2 {
+            let mut host = real[i].to_vec();
+            imagination_fusion(&mut host, &imag[i], &nearest[i], &masks[i], gamma[i]).expect("host");
+            let got = out.get(i).unwrap().to_vec1::<f32>().unwrap();
+            for (g, h) in got.iter().zip(&host) {
+                assert!((g - h).abs() < 1e-6, "sample {i}: {got:?} vs {host:?}");
+            }
+        }
+        let bad = vec![vec![0i64, 2, 3, -2], vec![1, -1, 3, 3]];
+        let err = imagination_fusion_tensors(
+            &Tensor::zeros((2, 4), candle_core::DType::F32, &dev).unwrap(),
+            &Tensor::zeros((2, 4), candle_core::DType::F32, &dev).unwrap(),
+            &Tensor::zeros(2, candle_core::DType::F32, &dev).unwrap(),
+            &bad,
+            &masks,
+        )
+        .expect_err("stop is not a node");
+        assert!(err.to_string().contains("imagination node 0"), "{err}");
     }
 
     #[test]

@@ -216,8 +216,26 @@ impl GlocalTextPathNavCMT {
         let visn_mask = self.global_encoder.visn_mask(&inp.gmap_masks, &inp.gmap_pair_dists)?;
         let gmap_embeds = self.encode_global(text, &tokens, &visn_mask)?;
         let vp_embeds = self.encode_local(text, inp)?;
-        let fuse_weights = crate::pretrain::fuse_weights(self.sap_fuse_linear.as_ref(), &gmap_embeds, &vp_embeds)?;
         let global_scores = self.global_sap_head.forward(&gmap_embeds)?;
+        self.finish_tensors(&host, gmap_embeds, vp_embeds, &global_scores, inp)
+    }
+
+    /// Raw `global_sap_head` scores `[B, Lg]` as a tensor (the autograd form of [`Self::global_scores`]).
+    pub(crate) fn global_score_tensor(&self, gmap_embeds: &Tensor) -> Result<Tensor> {
+        Ok(self.global_sap_head.forward(gmap_embeds)?)
+    }
+
+    /// The differentiable tail of [`Self::forward_navigation_tensors`] given the (possibly SALI-adjusted) global
+    /// scores `[B, Lg]`: fusion weight, local head, masking and fusion as tensor ops.
+    pub(crate) fn finish_tensors(
+        &self,
+        host: &HostMasks,
+        gmap_embeds: Tensor,
+        vp_embeds: Tensor,
+        global_scores: &Tensor,
+        inp: &NavigationInputs,
+    ) -> Result<NavigationOutputs> {
+        let fuse_weights = crate::pretrain::fuse_weights(self.sap_fuse_linear.as_ref(), &gmap_embeds, &vp_embeds)?;
         let local_scores = self.local_sap_head.forward(&vp_embeds)?;
         let masks: Vec<FusionMasks> = (0..host.gmap_masks.len())
             .map(|i| FusionMasks {
@@ -228,7 +246,7 @@ impl GlocalTextPathNavCMT {
             })
             .collect();
         let FusedLogitTensors { global_logits, local_logits, fused_logits } =
-            duet_fusion_tensors(&global_scores, &local_scores, &fuse_weights, &masks)?;
+            duet_fusion_tensors(global_scores, &local_scores, &fuse_weights, &masks)?;
         let obj_logits = match (&self.og_head, &inp.vp_obj_masks) {
             (Some(head), Some(masks)) => {
                 let scores = head.forward(&vp_embeds)?;

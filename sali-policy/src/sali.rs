@@ -17,14 +17,18 @@
 //! * `ŝ(n) = s^r(n) + Σ_{i→n} γ_t s^i(i)` over imagination nodes i whose nearest navigable node is gmap
 //!   slot n, applied to the raw global scores before DUET's `* w`, masking and global/local fusion.
 //!
-//! With no imagination tokens the forward is DUET's, call for call, so the logits are bit-identical.
+//! * Navigable nodes imagination merged into carry the merged feature (the memory's average of their embedding
+//!   and the imagined one) in place of their embedding in the global branch.
+//!
+//! With no imagination tokens and no merged node the forward is DUET's, call for call, so the logits are
+//! bit-identical.
 
 use candle_core::{D, DType, Tensor};
 
 use crate::config::Config;
 use crate::cross::NodeEmbedding;
 use crate::error::{Result, input_err};
-use crate::fusion::imagination_fusion;
+use crate::fusion::{imagination_fusion, imagination_fusion_tensors};
 use crate::model::{GlocalTextPathNavCMT, NavigationInputs, NavigationOutputs, TextContext};
 use crate::nn::ClsPrediction;
 use crate::panorama::{PanoramaInputs, PanoramaOutputs, check_finite, dims3};
@@ -65,6 +69,9 @@ pub struct ImaginationInputs {
     pub imag_nearest_gmap_idx: Tensor,
     /// `[B, Lg + Li, Lg + Li]` f32 distances over the hybrid graph (replaces `gmap_pair_dists`).
     pub hybrid_pair_dists: Tensor,
+    /// Navigable nodes imagination merged into: `[B, Lg, D]` f32 merged features and `[B, Lg]` u8 which slots
+    /// carry one (sali-graph's `gmap_imag_embeds` / `gmap_imag_masks`); `None` = no merged node.
+    pub gmap_imag: Option<(Tensor, Tensor)>,
 }
 
 /// Outputs of a SALI navigation step.
@@ -80,6 +87,13 @@ pub struct SaliOutputs {
     pub imag_scores: Option<Tensor>,
     /// `[B]` γ_t per sample (`None` when no imagination).
     pub gamma: Option<Tensor>,
+}
+
+impl SaliOutputs {
+    /// DUET's outputs with no imagination part.
+    fn duet(navigation: NavigationOutputs) -> Self {
+        Self { navigation, imag_embeds: None, real_scores: None, imag_scores: None, gamma: None }
+    }
 }
 
 /// DUET plus the imagination node encoder, score head and γ head.
@@ -134,35 +148,35 @@ impl SaliPolicy {
         self.duet.forward_panorama(inp)
     }
 
-    /// Mode `navigation` over the hybrid map. `imag = None` (or `Li = 0`) is exactly DUET.
+    /// Mode `navigation` over the hybrid map. `imag = None` is exactly DUET, call for call.
+    ///
+    /// Navigable nodes that imagination merged into (`gmap_imag_masks`) enter the global branch with the merged
+    /// feature in place of their embedding (the paper's "feature updated using the average pooling"; the memory
+    /// keeps that average). Imagination nodes (`Li > 0`) join the global layers as tokens and their scores are
+    /// fused with γ. Under autograd every step is a tensor op ([`crate::fusion::imagination_fusion_tensors`]);
+    /// otherwise the fusion runs on the host in imagination-node order.
     pub fn forward_navigation(
         &self,
         text: &TextContext,
         inp: &NavigationInputs,
         imag: Option<&ImaginationInputs>,
     ) -> Result<SaliOutputs> {
-        let imag = match imag {
-            // The imagination fusion runs on the host; under autograd it would silently cut the graph.
-            Some(im)
-                if im.imag_img_embeds.dims().get(1).copied().unwrap_or(0) > 0
-                    && self.duet.backend() == crate::weights::Backend::Autograd =>
-            {
-                return Err(crate::error::PolicyError::Config(
-                    "SALI's imagination fusion has no autograd form yet (train DUET's navigation alone)".into(),
-                ));
-            }
-            Some(im) if im.imag_img_embeds.dims().get(1).copied().unwrap_or(0) > 0 => im,
-            _ => {
-                return Ok(SaliOutputs {
-                    navigation: self.duet.forward_navigation(text, inp)?,
-                    imag_embeds: None,
-                    real_scores: None,
-                    imag_scores: None,
-                    gamma: None,
-                });
-            }
-        };
         let duet = &self.duet;
+        let Some(imag) = imag else {
+            return Ok(SaliOutputs::duet(duet.forward_navigation(text, inp)?));
+        };
+        let merged;
+        let inp = match self.with_attachments(inp, imag)? {
+            Some(m) => {
+                merged = m;
+                &merged
+            }
+            None => inp,
+        };
+        let li = imag.imag_img_embeds.dims().get(1).copied().unwrap_or(0);
+        if li == 0 {
+            return Ok(SaliOutputs::duet(duet.forward_navigation(text, inp)?));
+        }
         let host = duet.check_navigation(text, inp)?;
         let (b, lg, _) = inp.gmap_img_embeds.dims3()?;
         let li = self.check_imagination(imag, b, lg, duet.config().hidden_size)?;
@@ -177,10 +191,8 @@ impl SaliPolicy {
         let imag_embeds = hybrid.narrow(1, lg, li)?;
         let vp_embeds = duet.encode_local(text, inp)?;
 
-        let real_scores = duet.global_scores(&gmap_embeds)?;
         let imag_scores = self.imagination_sap_head.forward(&imag_embeds)?;
         let gamma = self.gamma(&gmap_embeds, &imag_embeds, &inp.gmap_masks, &imag.imag_masks)?;
-        let imag_rows = imag_scores.to_vec2::<f32>()?;
         let nearest = imag.imag_nearest_gmap_idx.to_dtype(DType::I64)?.to_vec2::<i64>()?;
         let imag_valid: Vec<Vec<bool>> = imag
             .imag_masks
@@ -189,6 +201,20 @@ impl SaliPolicy {
             .into_iter()
             .map(|r| r.into_iter().map(|v| v != 0).collect())
             .collect();
+        if duet.backend() == crate::weights::Backend::Autograd {
+            let real_scores = duet.global_score_tensor(&gmap_embeds)?;
+            let fused = imagination_fusion_tensors(&real_scores, &imag_scores, &gamma, &nearest, &imag_valid)?;
+            let navigation = duet.finish_tensors(&host, gmap_embeds, vp_embeds, &fused, inp)?;
+            return Ok(SaliOutputs {
+                navigation,
+                imag_embeds: Some(imag_embeds),
+                real_scores: Some(real_scores),
+                imag_scores: Some(imag_scores),
+                gamma: Some(gamma),
+            });
+        }
+        let real_scores = duet.global_scores(&gmap_embeds)?;
+        let imag_rows = imag_scores.to_vec2::<f32>()?;
         let gamma_host = gamma.to_vec1::<f32>()?;
         let mut fused_scores = real_scores.clone();
         for i in 0..b {
@@ -204,6 +230,31 @@ impl SaliPolicy {
             imag_scores: Some(imag_scores),
             gamma: Some(gamma),
         })
+    }
+
+    /// `inp` with the merged features of navigable nodes in place of their embeddings; `None` when no node has one
+    /// (so the inputs stay DUET's, bit for bit).
+    fn with_attachments(&self, inp: &NavigationInputs, imag: &ImaginationInputs) -> Result<Option<NavigationInputs>> {
+        let Some((embeds, masks)) = &imag.gmap_imag else { return Ok(None) };
+        if embeds.dims() != inp.gmap_img_embeds.dims() || masks.dims() != inp.gmap_masks.dims() {
+            return Err(input_err(
+                "gmap_imag_embeds",
+                format!(
+                    "shapes {:?} / {:?}, expected {:?} / {:?}",
+                    embeds.dims(),
+                    masks.dims(),
+                    inp.gmap_img_embeds.dims(),
+                    inp.gmap_masks.dims()
+                ),
+            ));
+        }
+        let masks = masks.to_dtype(DType::U8)?;
+        if masks.sum_all()?.to_dtype(DType::U32)?.to_scalar::<u32>()? == 0 {
+            return Ok(None);
+        }
+        check_finite("gmap_imag_embeds", embeds)?;
+        let cond = masks.unsqueeze(D::Minus1)?.broadcast_as(embeds.dims())?;
+        Ok(Some(NavigationInputs { gmap_img_embeds: cond.where_cond(embeds, &inp.gmap_img_embeds)?, ..inp.clone() }))
     }
 
     /// γ_t per sample, `[B]`.

@@ -77,6 +77,7 @@ fn imagination(cfg: &Config, seed: u64, masks: Vec<u8>) -> ImaginationInputs {
         imag_masks: u8s(masks, &[1, li]),
         imag_nearest_gmap_idx: Tensor::new(&[[2i64, 2, 3]], &Device::Cpu).expect("idx"),
         hybrid_pair_dists: Tensor::from_vec(dists, (1, n, n), &Device::Cpu).expect("dists"),
+        gmap_imag: None,
     }
 }
 
@@ -104,6 +105,10 @@ fn no_imagination_is_duet_bit_for_bit() {
         imag_masks: Tensor::zeros((1, 0), DType::U8, &Device::Cpu).expect("z"),
         imag_nearest_gmap_idx: Tensor::zeros((1, 0), DType::I64, &Device::Cpu).expect("z"),
         hybrid_pair_dists: inp.gmap_pair_dists.clone(),
+        gmap_imag: Some((
+            Tensor::ones((1, 4, cfg.hidden_size), DType::F32, &Device::Cpu).expect("z"),
+            Tensor::zeros((1, 4), DType::U8, &Device::Cpu).expect("z"),
+        )),
     };
     for imag in [None, Some(&empty)] {
         let got = sali.forward_navigation(&text_s, &inp, imag).expect("sali step");
@@ -254,4 +259,87 @@ fn navigation_inputs_are_checked() {
     let ids = Tensor::new(&[[2i64, 500]], &Device::Cpu).expect("ids");
     let err = duet.forward_language(&ids, &u8s(vec![1, 1], &[1, 2])).expect_err("id 500 >= vocab 120");
     assert!(matches!(&err, PolicyError::Input { name, .. } if name == "txt_ids"), "{err}");
+}
+
+/// A navigable node imagination merged into enters the global branch with the merged feature instead of its
+/// embedding: the same as DUET on inputs with that row replaced, and different from DUET without it.
+#[test]
+fn merged_feature_replaces_the_navigable_embedding() {
+    let cfg = Config::tiny();
+    let duet = GlocalTextPathNavCMT::load(Weights::random(11, 0.1, &Device::Cpu).root(), &cfg).expect("duet");
+    let sali =
+        SaliPolicy::load(Weights::random(11, 0.1, &Device::Cpu).root(), &cfg, SaliConfig::default()).expect("sali");
+    let inp = step_inputs(&cfg, 5);
+    let d = cfg.hidden_size;
+    let mut rng = ChaCha8Rng::seed_from_u64(77);
+    let merged = randn(&mut rng, &[1, 4, d]);
+    let imag = ImaginationInputs {
+        imag_img_embeds: Tensor::zeros((1, 0, d), DType::F32, &Device::Cpu).expect("z"),
+        imag_pos_fts: Tensor::zeros((1, 0, 7), DType::F32, &Device::Cpu).expect("z"),
+        imag_masks: Tensor::zeros((1, 0), DType::U8, &Device::Cpu).expect("z"),
+        imag_nearest_gmap_idx: Tensor::zeros((1, 0), DType::I64, &Device::Cpu).expect("z"),
+        hybrid_pair_dists: inp.gmap_pair_dists.clone(),
+        // Node B (slot 2) carries a merged feature.
+        gmap_imag: Some((merged.clone(), u8s(vec![0, 0, 1, 0], &[1, 4]))),
+    };
+    let got = sali.forward_navigation(&text(sali.duet()), &inp, Some(&imag)).expect("sali step");
+    let mut rows = row(&inp.gmap_img_embeds);
+    rows[2 * d..3 * d].copy_from_slice(&row(&merged)[2 * d..3 * d]);
+    let replaced = NavigationInputs {
+        gmap_img_embeds: Tensor::from_vec(rows, (1, 4, d), &Device::Cpu).expect("rows"),
+        ..inp.clone()
+    };
+    let want = duet.forward_navigation(&text(&duet), &replaced).expect("duet on replaced");
+    assert_eq!(bits(&got.navigation.fused_logits), bits(&want.fused_logits));
+    let plain = duet.forward_navigation(&text(&duet), &inp).expect("duet");
+    assert_ne!(bits(&got.navigation.fused_logits), bits(&plain.fused_logits), "the merged feature must matter");
+
+    // Wrong shape and NaN are named.
+    let bad = ImaginationInputs {
+        gmap_imag: Some((merged.narrow(1, 0, 3).expect("n"), u8s(vec![0, 0, 1], &[1, 3]))),
+        ..imag.clone()
+    };
+    let err = sali.forward_navigation(&text(sali.duet()), &inp, Some(&bad)).expect_err("shape");
+    assert!(err.to_string().contains("gmap_imag_embeds"), "{err}");
+    let nan = Tensor::full(f32::NAN, (1, 4, d), &Device::Cpu).expect("nan");
+    let bad = ImaginationInputs { gmap_imag: Some((nan, u8s(vec![0, 0, 1, 0], &[1, 4]))), ..imag };
+    let err = sali.forward_navigation(&text(sali.duet()), &inp, Some(&bad)).expect_err("nan");
+    assert!(err.to_string().contains("gmap_imag_embeds"), "{err}");
+}
+
+/// The training form (autograd) of the hybrid step gives the inference form's logits, and the imitation loss
+/// reaches the imagination node encoder, the imagination score head and the γ head.
+#[test]
+fn hybrid_step_trains() {
+    let cfg = Config::tiny();
+    let seeded = Weights::random(11, 0.1, &Device::Cpu);
+    let sali = SaliPolicy::load(seeded.root(), &cfg, SaliConfig::default()).expect("sali");
+    let vars: std::collections::HashMap<String, candle_core::Var> = seeded
+        .loaded_tensors()
+        .into_iter()
+        .map(|(k, t)| (k, candle_core::Var::from_tensor(&t).expect("var")))
+        .collect();
+    let trainable = Weights::from_vars(vars.clone(), &Device::Cpu);
+    let grad_model = SaliPolicy::load(trainable.root(), &cfg, SaliConfig::default()).expect("trainable sali");
+    let inp = step_inputs(&cfg, 5);
+    let imag = imagination(&cfg, 9, vec![1, 1, 1]);
+    let want = sali.forward_navigation(&text(sali.duet()), &inp, Some(&imag)).expect("kernels");
+    let got = grad_model.forward_navigation(&text(grad_model.duet()), &inp, Some(&imag)).expect("autograd");
+    for (a, b) in row(&got.navigation.fused_logits).iter().zip(row(&want.navigation.fused_logits)) {
+        assert!(a == &b || (a - b).abs() < 1e-4, "autograd {a} vs kernels {b}");
+    }
+    let logits = &got.navigation.fused_logits;
+    // Cross-entropy towards node C (slot 3), with -inf slots excluded.
+    let probs = candle_nn::ops::log_softmax(logits, 1).expect("log_softmax");
+    let loss = probs.narrow(1, 3, 1).expect("c").neg().expect("neg").sum_all().expect("sum");
+    let grads = loss.backward().expect("backward");
+    for key in [
+        "imagination_encoder.gmap_pos_embeddings.0.weight",
+        "imagination_sap_head.net.0.weight",
+        "imagination_fuse_linear.net.0.weight",
+    ] {
+        let g = grads.get(vars[key].as_tensor()).unwrap_or_else(|| panic!("no gradient for {key}"));
+        let norm = g.sqr().and_then(|t| t.sum_all()).and_then(|t| t.to_scalar::<f32>()).expect("norm");
+        assert!(norm > 0.0 && norm.is_finite(), "{key}: gradient norm {norm}");
+    }
 }
