@@ -7,28 +7,17 @@ use sali_env::{ObservationSource, heading_between};
 use sali_eval::{Connectivity, SubmissionItem};
 use sali_graph::{ExportConfig, MemoryConfig};
 use sali_policy::BertTokenizer;
-use sali_policy::GlocalTextPathNavCMT;
 use serde::{Deserialize, Serialize};
 
 use crate::episodes::Episode;
 use crate::error::{AgentError, Result};
 use crate::features::FeatureSource;
+use crate::imagine::{ImaginationParts, MemoryMode, TreeImagination};
 use crate::navigator::ModelNavigator;
+use crate::policy::Policy;
 use crate::rollout::{EndRule, EpisodeRecord, RealityOnly, RolloutConfig, run_rollout};
 use crate::rules::{Feedback, FeedbackRule, Goal};
 use crate::world::SimWorld;
-
-/// Imagination settings of a run (paper: M, N̄, K). Only `depth = 0` (reality only) runs until `sali-imagine`
-/// plugs its tree into the [`crate::Imagination`] seam.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-pub struct ImaginationConfig {
-    /// M: imagination steps per agent step; 0 = reality only.
-    pub depth: usize,
-    /// N̄: at most this many imagination nodes in the memory.
-    pub max_nodes: usize,
-    /// K: real history frames the imagination reads.
-    pub history: usize,
-}
 
 /// Settings of an [`Agent`] run.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -43,8 +32,9 @@ pub struct AgentConfig {
     pub end: EndRule,
     /// The memory's settings.
     pub memory: MemoryConfig,
-    /// Imagination (reality only for now).
-    pub imagination: ImaginationConfig,
+    /// Which memory: reality only, imagination only, or hybrid (M, K and the switches are the tree's config in
+    /// [`Agent::imagination`]; N̄ is `memory.pruning.max_imagined`).
+    pub memory_mode: MemoryMode,
     /// Memory snapshots in the step records (`None`: none).
     pub snapshots: Option<ExportConfig>,
 }
@@ -58,7 +48,7 @@ impl Default for AgentConfig {
             feedback: Feedback::Argmax,
             end: EndRule::BestStopProbability,
             memory: MemoryConfig::default(),
-            imagination: ImaginationConfig::default(),
+            memory_mode: MemoryMode::Reality,
             snapshots: None,
         }
     }
@@ -77,10 +67,11 @@ pub struct EpisodeResult {
     pub record: EpisodeRecord,
 }
 
-/// The navigation agent: a policy, its tokenizer, view features, and the world's graphs and observations.
+/// The navigation agent: a policy, its tokenizer, view features, the world's graphs and observations, and (SALI)
+/// the imagination models.
 pub struct Agent<'a> {
-    /// The policy.
-    pub model: &'a GlocalTextPathNavCMT,
+    /// The policy (DUET, or SALI for an imagination or hybrid memory).
+    pub model: Policy<'a>,
     /// The instruction tokenizer.
     pub tokenizer: &'a BertTokenizer,
     /// View (and object) features.
@@ -90,6 +81,8 @@ pub struct Agent<'a> {
     /// The simulators' panoramas (read by imagination); `None` for a run on precomputed features alone (real
     /// Matterport connectivity without images), where asking for a panorama is an error.
     pub source: Option<Arc<dyn ObservationSource>>,
+    /// The imagination models (needed unless the memory is reality only).
+    pub imagination: Option<ImaginationParts<'a>>,
     /// Settings.
     pub config: AgentConfig,
 }
@@ -109,12 +102,25 @@ impl Agent<'_> {
         if c.batch_size == 0 {
             return Err(AgentError::Config("batch_size must be at least 1".into()));
         }
-        if c.imagination.depth > 0 {
-            return Err(AgentError::Config(format!(
-                "imagination depth M = {}: no imagination model is plugged in (only M = 0, reality only, runs)",
-                c.imagination.depth
-            )));
-        }
+        let imagination = match (c.memory_mode, &self.imagination, self.model.sali(), &self.source) {
+            (MemoryMode::Reality, _, _, _) => None,
+            (mode, None, _, _) => {
+                return Err(AgentError::Config(format!("memory `{}` needs the imagination models", mode.name())));
+            }
+            (mode, Some(_), None, _) => {
+                return Err(AgentError::Config(format!(
+                    "memory `{}` needs a SALI policy (imagination_encoder, imagination_sap_head, imagination_fuse_linear)",
+                    mode.name()
+                )));
+            }
+            (mode, Some(_), Some(_), None) => {
+                return Err(AgentError::Config(format!(
+                    "memory `{}` needs the world's panoramas (an observation source)",
+                    mode.name()
+                )));
+            }
+            (mode, Some(parts), Some(_), Some(source)) => Some((mode, *parts, source.clone())),
+        };
         let rollout =
             RolloutConfig { max_action_len: c.max_action_len, end: c.end, memory: c.memory, snapshots: c.snapshots };
         let mut out = Vec::with_capacity(episodes.len());
@@ -144,7 +150,14 @@ impl Agent<'_> {
             let mut rule = FeedbackRule::new(feedback, goals);
             let texts: Vec<&str> = chunk.iter().map(|e| e.instruction.as_str()).collect();
             let mut net = ModelNavigator::new(self.model, self.tokenizer, self.features, &texts)?;
-            let records = run_rollout(&mut world, &mut net, &mut rule, &mut RealityOnly, &rollout)?;
+            let records = match &imagination {
+                None => run_rollout(&mut world, &mut net, &mut rule, &mut RealityOnly, &rollout)?,
+                Some((mode, parts, source)) => {
+                    let mut imagine =
+                        TreeImagination::new(*parts, self.model.duet(), source.clone(), *mode, chunk.len())?;
+                    run_rollout(&mut world, &mut net, &mut rule, &mut imagine, &rollout)?
+                }
+            };
             for (ep, record) in chunk.iter().zip(records) {
                 out.push(EpisodeResult {
                     instr_id: ep.instr_id.clone(),

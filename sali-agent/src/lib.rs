@@ -1,8 +1,9 @@
 //! The navigation loop: a batch of episodes stepped through the simulator, the hybrid memory and the policy.
 //!
 //! DUET's `agent.py` in Rust (DESIGN §4.7): per step observe (`sali-env`'s simulator) → view features
-//! ([`FeatureSource`]) → mode `panorama` → memory update (`sali-graph`) → imagination (the [`Imagination`] seam;
-//! M = 0, [`RealityOnly`], is all that runs until `sali-imagine` plugs in) → mode `navigation` (`sali-policy`) →
+//! ([`FeatureSource`]) → mode `panorama` → memory update (`sali-graph`) → imagination (the [`Imagination`] seam:
+//! [`RealityOnly`] for M = 0, [`TreeImagination`] runs `sali-imagine`'s tree) → mode `navigation` (`sali-policy`'s
+//! DUET or SALI policy, [`Policy`]) →
 //! action ([`Feedback`]: argmax, seeded sampling, or the teacher with DUET's expert) → move along the map's
 //! shortest path. DUET's rules: at most `max_action_len` actions, stop when the stop token wins, then go to the
 //! visited node with the highest stop probability; REVERIE names the object head's choice at that node.
@@ -27,8 +28,9 @@
 //! let source: Arc<dyn ObservationSource> =
 //!     Arc::new(RenderSource::from_world_dir(dir, &scans, Default::default(), Default::default())?);
 //! let connectivity = sali_eval::Connectivity::load_all(&dir.join("connectivity"))?;
-//! let agent = Agent { model: &model, tokenizer: &tokenizer, features: &features, connectivity: &connectivity,
-//!                     source: Some(source), config: AgentConfig::default() };
+//! let agent = Agent { model: (&model).into(), tokenizer: &tokenizer, features: &features,
+//!                     connectivity: &connectivity, source: Some(source), imagination: None,
+//!                     config: AgentConfig::default() };
 //! let results = agent.run(&load_episodes(dir, TaskKind::R2r, "val_unseen")?, &mut |_done| {})?;
 //! let submission = sali_agent::submission(&results, &connectivity)?; // Vec<sali_eval::SubmissionItem>
 //! # Ok(()) }
@@ -39,13 +41,15 @@ mod controls;
 mod episodes;
 mod error;
 mod features;
+mod imagine;
 mod navigator;
+mod policy;
 pub mod replay;
 mod rollout;
 mod rules;
 mod world;
 
-pub use agent::{Agent, AgentConfig, EpisodeResult, ImaginationConfig, submission, submission_json};
+pub use agent::{Agent, AgentConfig, EpisodeResult, submission, submission_json};
 pub use controls::{RandomWalkConfig, random_walk, shuffle_instructions};
 pub use episodes::{
     Episode, TaskKind, annotation_path, load_episodes, r2r_episodes, reverie_episodes, scoring_annotation_path,
@@ -55,11 +59,18 @@ pub use features::{
     FeatureSource, FileFeatures, HISTOGRAM_RAW_DIM, HistogramConfig, ObjectFeature, SemanticHistogramFeatures,
     ViewpointFeatures,
 };
-pub use navigator::{ModelNavigator, encode_instructions, host_f32, navigation_inputs, panorama_inputs};
+pub use imagine::{
+    EncodedNode, EncodedTree, ImaginationCache, ImaginationParts, ImaginationStats, MemoryMode, TreeImagination,
+    imagined_frame, real_frame,
+};
+pub use navigator::{
+    ModelNavigator, encode_instructions, host_f32, imagination_inputs, navigation_inputs, panorama_inputs,
+};
+pub use policy::Policy;
 pub use rollout::{
     ActionRule, CandidateView, ChoiceContext, Decision, EndReason, EndRule, EpisodeRecord, EpisodeWorld, Imagination,
-    NavigationStep, Navigator, PanoramaStep, RealityOnly, RolloutConfig, StepObservation, StepRecord, argmax,
-    run_rollout,
+    ImaginedCounts, NavigationStep, Navigator, PanoramaStep, RealityOnly, RolloutConfig, StepObservation, StepRecord,
+    argmax, run_rollout,
 };
 pub use rules::{Feedback, FeedbackRule, Goal};
 pub use world::{SharedSource, SimWorld};

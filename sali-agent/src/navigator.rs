@@ -1,5 +1,6 @@
 //! The policy as the loop's network: DUET's panorama inputs from a [`FeatureSource`] (DUET_SPEC §5), the memory's
-//! inputs as candle tensors, and the three modes of `sali-policy`'s `GlocalTextPathNavCMT`.
+//! inputs as candle tensors, and the three modes of `sali-policy`'s `GlocalTextPathNavCMT` — or of its
+//! `SaliPolicy`, which also reads the memory's imagination nodes and merged features.
 
 use std::collections::BTreeSet;
 
@@ -7,10 +8,11 @@ use candle_core::{DType, Device, Tensor, WithDType};
 use sali_env::{NUM_VIEWS, view_angles};
 use sali_graph::{HostTensor, PolicyInputs, StepPanorama};
 use sali_policy::BertTokenizer;
-use sali_policy::{GlocalTextPathNavCMT, NavigationInputs, PanoramaInputs, TextContext};
+use sali_policy::{GlocalTextPathNavCMT, ImaginationInputs, NavigationInputs, PanoramaInputs, TextContext};
 
 use crate::error::{AgentError, Result};
 use crate::features::{FeatureSource, ViewpointFeatures};
+use crate::policy::Policy;
 use crate::rollout::{NavigationStep, Navigator, PanoramaStep, StepObservation};
 
 /// DUET's `loc_fts` row: `[sin h, cos h, sin e, cos e]` then the three box features.
@@ -144,6 +146,24 @@ pub fn navigation_inputs(p: &PolicyInputs, has_objects: bool) -> Result<Navigati
     })
 }
 
+/// The memory's imagination part as SALI's inputs: imagination nodes and the merged features of navigable nodes;
+/// `None` when the batch has neither (the step is then DUET's exactly).
+pub fn imagination_inputs(p: &PolicyInputs) -> Result<Option<ImaginationInputs>> {
+    let li = p.imag_masks.shape.get(1).copied().unwrap_or(0);
+    let merged = p.gmap_imag_masks.data.iter().any(|&m| m != 0);
+    if li == 0 && !merged {
+        return Ok(None);
+    }
+    Ok(Some(ImaginationInputs {
+        imag_img_embeds: tensor(&p.imag_img_embeds)?,
+        imag_pos_fts: tensor(&p.imag_pos_fts)?,
+        imag_masks: tensor(&p.imag_masks)?,
+        imag_nearest_gmap_idx: tensor(&p.imag_nearest_gmap_idx)?,
+        hybrid_pair_dists: tensor(&p.hybrid_pair_dists())?,
+        gmap_imag: if merged { Some((tensor(&p.gmap_imag_embeds)?, tensor(&p.gmap_imag_masks)?)) } else { None },
+    }))
+}
+
 fn tensor<T: WithDType>(h: &HostTensor<T>) -> Result<Tensor> {
     Ok(Tensor::from_slice(&h.data, h.shape.as_slice(), &Device::Cpu)?)
 }
@@ -153,10 +173,10 @@ pub fn host_f32(t: &Tensor) -> Result<HostTensor<f32>> {
     Ok(HostTensor { shape: t.dims().to_vec(), data: t.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()? })
 }
 
-/// `GlocalTextPathNavCMT` with view features from a [`FeatureSource`]: the real loop's network.
+/// The policy with view features from a [`FeatureSource`]: the real loop's network.
 #[derive(Debug)]
 pub struct ModelNavigator<'a> {
-    model: &'a GlocalTextPathNavCMT,
+    model: Policy<'a>,
     features: &'a dyn FeatureSource,
     text: TextContext,
     with_objects: bool,
@@ -172,12 +192,13 @@ impl<'a> ModelNavigator<'a> {
     /// Encode the batch's instructions (mode `language`, once per episode) and check that the features fit the
     /// model (`image_feat_size`).
     pub fn new(
-        model: &'a GlocalTextPathNavCMT,
+        model: impl Into<Policy<'a>>,
         tokenizer: &BertTokenizer,
         features: &'a dyn FeatureSource,
         instructions: &[&str],
     ) -> Result<Self> {
-        let cfg = model.config();
+        let model = model.into();
+        let cfg = model.duet().config();
         if features.dim() != cfg.image_feat_size {
             return Err(AgentError::Config(format!(
                 "feature source width {} != the model's image_feat_size {}",
@@ -185,7 +206,7 @@ impl<'a> ModelNavigator<'a> {
                 cfg.image_feat_size
             )));
         }
-        let text = encode_instructions(model, tokenizer, instructions)?;
+        let text = encode_instructions(model.duet(), tokenizer, instructions)?;
         Ok(Self { model, features, text, with_objects: cfg.has_objects() })
     }
 }
@@ -207,7 +228,7 @@ pub fn encode_instructions(
 impl Navigator for ModelNavigator<'_> {
     fn panorama(&mut self, _t: usize, observations: &[StepObservation]) -> Result<PanoramaStep> {
         let (inputs, object_ids) = panorama_inputs(self.features, observations, self.with_objects)?;
-        let out = self.model.forward_panorama(&inputs)?;
+        let out = self.model.duet().forward_panorama(&inputs)?;
         let view_lens = inputs.view_lens.to_vec1::<i64>()?.into_iter().map(|n| n as usize).collect();
         let obj_lens = object_ids.iter().map(Vec::len).collect();
         Ok(PanoramaStep {
@@ -217,12 +238,21 @@ impl Navigator for ModelNavigator<'_> {
     }
 
     fn navigation(&mut self, _t: usize, inputs: &PolicyInputs) -> Result<NavigationStep> {
-        let nav = self.model.forward_navigation(&self.text, &navigation_inputs(inputs, self.with_objects)?)?;
+        let nav_inputs = navigation_inputs(inputs, self.with_objects)?;
+        let (nav, gamma) = match self.model {
+            Policy::Duet(m) => (m.forward_navigation(&self.text, &nav_inputs)?, None),
+            Policy::Sali(s) => {
+                let out = s.forward_navigation(&self.text, &nav_inputs, imagination_inputs(inputs)?.as_ref())?;
+                let gamma = out.gamma.as_ref().map(|g| g.to_vec1::<f32>()).transpose()?;
+                (out.navigation, gamma)
+            }
+        };
         let probs = candle_nn::ops::softmax_last_dim(&nav.fused_logits)?;
         Ok(NavigationStep {
             fused_logits: host_f32(&nav.fused_logits)?,
             fused_probs: host_f32(&probs)?,
             obj_logits: nav.obj_logits.as_ref().map(host_f32).transpose()?,
+            gamma,
         })
     }
 }

@@ -327,6 +327,7 @@ impl Navigator for CandleReplay<'_> {
             fused_logits: host_f32(&nav.fused_logits)?,
             fused_probs: host_f32(&probs)?,
             obj_logits: nav.obj_logits.as_ref().map(host_f32).transpose()?,
+            gamma: None,
         })
     }
 }

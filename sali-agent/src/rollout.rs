@@ -76,6 +76,8 @@ pub struct NavigationStep {
     pub fused_probs: HostTensor<f32>,
     /// `[B, Lv]` object logits (REVERIE): vp token `1 + view_lens + j` is object j.
     pub obj_logits: Option<HostTensor<f32>>,
+    /// `[B]` SALI's γ_t, when imagination nodes took part in this step.
+    pub gamma: Option<Vec<f32>>,
 }
 
 /// The network side of a rollout.
@@ -207,8 +209,23 @@ pub struct StepRecord {
     pub expert: Option<usize>,
     /// REVERIE: the object the object head chose here.
     pub object: Option<String>,
+    /// SALI's γ_t at this step (`None`: no imagination node took part).
+    #[serde(default)]
+    pub gamma: Option<f32>,
+    /// Imagination nodes and merged navigable nodes the policy saw at this step.
+    #[serde(default)]
+    pub imagined: ImaginedCounts,
     /// The memory as navigation saw it (after this step's update and imagination), when asked for.
     pub memory: Option<MemorySnapshot>,
+}
+
+/// How much imagination a step's memory held.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ImaginedCounts {
+    /// Imagination nodes (at most N̄).
+    pub nodes: usize,
+    /// Navigable nodes carrying a merged imagined feature.
+    pub merged: usize,
 }
 
 /// What the driver produced for one sample.
@@ -384,6 +401,11 @@ pub fn run_rollout(
                 target: target.clone(),
                 expert: decision.expert,
                 object,
+                gamma: nav.gamma.as_ref().and_then(|g| g.get(i).copied()),
+                imagined: ImaginedCounts {
+                    nodes: memories[i].imagination().len(),
+                    merged: memories[i].imagination().attachments().count(),
+                },
                 memory: config.snapshots.map(|c| memories[i].snapshot(c)).transpose()?,
             });
 

@@ -66,11 +66,12 @@ fn fixture(task: TaskKind) -> Fixture {
 impl Fixture {
     fn agent(&self, config: AgentConfig) -> Agent<'_> {
         Agent {
-            model: &self.model,
+            model: (&self.model).into(),
             tokenizer: &self.tokenizer,
             features: &self.features,
             connectivity: &self.connectivity,
             source: Some(self.source.clone()),
+            imagination: None,
             config,
         }
     }
@@ -285,4 +286,153 @@ fn bad_input_is_a_typed_error() {
 
     let err = load_episodes(&world_dir(), TaskKind::R2r, "no_such_split").expect_err("no split");
     assert!(matches!(err, AgentError::NoEpisodes { .. }), "{err}");
+}
+
+/// SALI in the loop on the fixture world with tiny seeded models: the tree imagines at every step, the memory
+/// keeps at most N̄ imagination nodes, γ reaches the records, the run is deterministic and a shared cache changes
+/// nothing but the work done.
+mod imagination {
+    use super::*;
+    use candle_nn::VarMap;
+    use sali_agent::{ImaginationCache, ImaginationParts, MemoryMode, Policy};
+    use sali_graph::{MemoryConfig, PruningConfig};
+    use sali_imagine::{
+        ImaginationModels, ImaginationTree, InpaintConfig, Inpainter, NmsConfig, ObjectWeights, RoomConfig,
+        RoomRefinement, RoomTypeModel, SpadeConfig, SpadeGenerator, TreeConfig, WaypointConfig, WaypointModel,
+        WaypointSource, trainable_vb,
+    };
+    use sali_policy::{SaliConfig, SaliPolicy, ViewEncoder, ViewEncoderConfig, ViewEncoderPretraining};
+
+    const H: usize = 16;
+
+    fn tree(steps: usize) -> ImaginationTree {
+        let vm = VarMap::new();
+        let vb = trainable_vb(&vm, 21, &Device::Cpu);
+        let classes = sali_env::semantics::NUM_CLASSES;
+        let inpaint = Inpainter::load(vb.pp("inpaint"), &InpaintConfig { classes, height: H, ..InpaintConfig::tiny() })
+            .expect("inpaint");
+        let spade = SpadeGenerator::load(vb.pp("spade"), &SpadeConfig { classes, height: H, ..SpadeConfig::tiny() })
+            .expect("spade");
+        let room = RoomTypeModel::load(vb.pp("room"), &RoomConfig { classes, height: H, ..RoomConfig::tiny(3) })
+            .expect("room");
+        let w: Vec<f32> = (0..3 * classes).map(|i| (i % 5) as f32 * 0.25).collect();
+        let waypoint = WaypointModel::load(vb.pp("waypoint"), &WaypointConfig { height: H, ..WaypointConfig::tiny() })
+            .expect("wp");
+        let models = ImaginationModels {
+            inpaint,
+            room: Some((room, ObjectWeights::new(3, classes, w).expect("weights"))),
+            spade,
+            waypoint: Some(waypoint),
+        };
+        let cfg = TreeConfig {
+            steps,
+            history: 2,
+            per_step_cap: 4,
+            room: RoomRefinement::On,
+            waypoints: WaypointSource::Model(NmsConfig::default()),
+            seed: 3,
+        };
+        ImaginationTree::new(models, cfg).expect("tree")
+    }
+
+    fn encoder() -> ViewEncoder {
+        let cfg = ViewEncoderConfig { feature_size: DIM, ..ViewEncoderConfig::tiny() };
+        let w = Weights::from_tensors(ViewEncoderPretraining::init(&cfg, 5, &Device::Cpu).expect("init"), &Device::Cpu);
+        ViewEncoder::load(w.root().pp("encoder"), &cfg).expect("encoder")
+    }
+
+    fn sali(f: &Fixture) -> SaliPolicy {
+        // The same seed as the fixture's DUET: SaliPolicy loads DUET's keys first, so the DUET part is identical.
+        SaliPolicy::load(Weights::random(11, 0.2, &Device::Cpu).root(), f.model.config(), SaliConfig::default())
+            .expect("sali")
+    }
+
+    fn hybrid_config(mode: MemoryMode) -> AgentConfig {
+        AgentConfig {
+            memory_mode: mode,
+            memory: MemoryConfig { pruning: PruningConfig { max_imagined: 4, ..PruningConfig::default() } },
+            ..config(Feedback::Argmax, EndRule::BestStopProbability)
+        }
+    }
+
+    fn run(
+        f: &Fixture,
+        model: Policy<'_>,
+        parts: Option<ImaginationParts<'_>>,
+        cfg: AgentConfig,
+        eps: &[Episode],
+    ) -> Vec<EpisodeResult> {
+        Agent { model, imagination: parts, config: cfg, ..f.agent(cfg) }.run(eps, &mut |_| {}).expect("run")
+    }
+
+    #[test]
+    fn hybrid_memory_imagines_and_reaches_the_policy() {
+        let f = fixture(TaskKind::R2r);
+        let eps: Vec<Episode> =
+            load_episodes(&world_dir(), TaskKind::R2r, "val_unseen").expect("episodes")[..6].to_vec();
+        let (tree2, encoder, policy) = (tree(2), encoder(), sali(&f));
+        let views = ViewConfig { width: encoder.config().width, height: encoder.config().height, vfov_degrees: 60.0 };
+        let parts = ImaginationParts { tree: &tree2, encoder: &encoder, views, cache: None };
+        let cfg = hybrid_config(MemoryMode::Hybrid);
+        let hybrid = run(&f, Policy::Sali(&policy), Some(parts), cfg, &eps);
+        check_invariants(&f, &eps, &hybrid, cfg.max_action_len);
+        let steps: Vec<&sali_agent::StepRecord> = hybrid.iter().flat_map(|r| &r.record.steps).collect();
+        assert!(steps.iter().any(|s| s.imagined.nodes > 0), "no imagination node was ever kept");
+        assert!(steps.iter().all(|s| s.imagined.nodes <= 4), "N̄ = 4 is a cap");
+        assert!(
+            steps.iter().filter(|s| s.imagined.nodes > 0).all(|s| s.gamma.is_some_and(|g| (0.0..=1.0).contains(&g)))
+        );
+
+        // Deterministic, and a shared cache changes the work, not the result.
+        let cache = ImaginationCache::new();
+        let cached = ImaginationParts { cache: Some(&cache), ..parts };
+        assert_eq!(run(&f, Policy::Sali(&policy), Some(cached), cfg, &eps), hybrid);
+        let first = cache.stats();
+        assert!(first.trees > 0 && first.panoramas >= first.trees);
+        assert_eq!(run(&f, Policy::Sali(&policy), Some(cached), cfg, &eps), hybrid);
+        let second = cache.stats();
+        assert_eq!(second.trees, first.trees, "the second run imagines nothing new");
+        assert!(second.cache_hits > first.cache_hits);
+
+        // Reality with the SALI policy is DUET's run exactly; imagination changes the decisions' logits.
+        let reality = run(&f, Policy::Sali(&policy), Some(parts), hybrid_config(MemoryMode::Reality), &eps);
+        let duet = run(&f, (&f.model).into(), None, config(Feedback::Argmax, EndRule::BestStopProbability), &eps);
+        assert_eq!(reality, duet);
+        assert_ne!(reality, hybrid);
+
+        // Imagination only: navigable nodes carry imagined features; M = 1 keeps no node beyond them.
+        let only = run(&f, Policy::Sali(&policy), Some(parts), hybrid_config(MemoryMode::Imagination), &eps);
+        let only_steps: Vec<&sali_agent::StepRecord> = only.iter().flat_map(|r| &r.record.steps).collect();
+        assert!(only_steps.iter().any(|s| s.imagined.merged > 0));
+        let tree1 = tree(1);
+        let one = ImaginationParts { tree: &tree1, ..parts };
+        let m1 = run(&f, Policy::Sali(&policy), Some(one), hybrid_config(MemoryMode::Imagination), &eps);
+        assert!(m1.iter().flat_map(|r| &r.record.steps).all(|s| s.imagined.nodes == 0));
+    }
+
+    #[test]
+    fn imagination_runs_refuse_missing_parts() {
+        let f = fixture(TaskKind::R2r);
+        let eps = load_episodes(&world_dir(), TaskKind::R2r, "val_unseen").expect("episodes")[..1].to_vec();
+        let (tree2, encoder, policy) = (tree(2), encoder(), sali(&f));
+        let views = ViewConfig { width: encoder.config().width, height: encoder.config().height, vfov_degrees: 60.0 };
+        let parts = ImaginationParts { tree: &tree2, encoder: &encoder, views, cache: None };
+        let cfg = hybrid_config(MemoryMode::Hybrid);
+        let err = |agent: Agent<'_>| agent.run(&eps, &mut |_| {}).expect_err("refused").to_string();
+        let e = err(Agent { model: Policy::Sali(&policy), imagination: None, config: cfg, ..f.agent(cfg) });
+        assert!(e.contains("needs the imagination models"), "{e}");
+        let e = err(Agent { model: (&f.model).into(), imagination: Some(parts), config: cfg, ..f.agent(cfg) });
+        assert!(e.contains("needs a SALI policy"), "{e}");
+        let e = err(Agent {
+            model: Policy::Sali(&policy),
+            imagination: Some(parts),
+            source: None,
+            config: cfg,
+            ..f.agent(cfg)
+        });
+        assert!(e.contains("panoramas"), "{e}");
+        let wide = ImaginationParts { views: ViewConfig { width: 9, ..views }, ..parts };
+        let e = err(Agent { model: Policy::Sali(&policy), imagination: Some(wide), config: cfg, ..f.agent(cfg) });
+        assert!(e.contains("imagined views of 9x"), "{e}");
+    }
 }

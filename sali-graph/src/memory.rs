@@ -7,7 +7,7 @@ use crate::floyd::UNKNOWN_DISTANCE;
 use crate::graph_map::{GraphMap, RealNodeId, euclidean};
 use crate::imagination::{
     Imagination, ImagineOutcome, ImaginedAttachment, ImaginedId, ImaginedNode, ImaginedNodeSpec, NodeKind, NodeRef,
-    PruningConfig, mean_feature, pruning_criterion,
+    PanoramaHandle, PruningConfig, mean_feature, pruning_criterion,
 };
 use crate::observation::{Observation, PanoramaTokens};
 
@@ -318,6 +318,39 @@ impl HybridMemory {
             },
         );
         Ok(ImagineOutcome::Inserted { id, evicted })
+    }
+
+    /// Attaches an imagined panorama's feature to a navigable node without pruning and without its real
+    /// embedding: the "imagination only" memory of the paper's Table 2, where unvisited nodes carry imagined
+    /// features alone. A second attachment averages with the first (both imagined).
+    pub fn attach_imagined(&mut self, node: RealNodeId, feature: Vec<f32>, panorama: PanoramaHandle) -> Result<()> {
+        let name = self.describe(NodeRef::Real(node));
+        let kind = self.kind(NodeRef::Real(node))?;
+        if kind != NodeKind::Navigable {
+            return Err(GraphError::InvalidParent { parent: name, kind: kind.name() });
+        }
+        if feature.iter().any(|v| !v.is_finite()) {
+            return Err(GraphError::NonFinite { what: "imagined feature", item: name });
+        }
+        if let Some(d) = self.feature_dim()
+            && d != feature.len()
+        {
+            return Err(GraphError::DimensionMismatch {
+                what: "imagined feature",
+                item: name,
+                expected: d,
+                got: feature.len(),
+            });
+        }
+        let att = self.imagination.attachments.entry(node).or_insert_with(|| ImaginedAttachment {
+            feature: Vec::new(),
+            panoramas: Vec::new(),
+            merges: 0,
+        });
+        att.feature = if att.feature.is_empty() { feature } else { mean_feature(&att.feature, &feature) };
+        att.panoramas.push(panorama);
+        att.merges += 1;
+        Ok(())
     }
 
     /// Drops every imagination node and attachment (e.g. before re-imagining from a new pose).

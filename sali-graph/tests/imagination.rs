@@ -213,3 +213,26 @@ fn batches_pad_the_imagination_part() {
     assert_eq!(joint.get(&[1, 3, 1]), Some(0.0), "padding is 0");
     assert_eq!(joint.get(&[1, 1, 2]), Some(2.0), "the real part is the sample's own");
 }
+
+#[test]
+fn imagination_only_attaches_the_imagined_feature_alone() {
+    let mut m = memory_at_a(PruningConfig::default());
+    let node = b(&m);
+    m.attach_imagined(node, vec![0.0, 4.0], PanoramaHandle(5)).expect("attach");
+    let att = m.imagination().attachment(node).expect("attachment");
+    assert_eq!(att.feature, vec![0.0, 4.0], "no average with B's real embedding [1, 0]");
+    m.attach_imagined(node, vec![2.0, 0.0], PanoramaHandle(6)).expect("second");
+    let att = m.imagination().attachment(node).expect("attachment");
+    assert_eq!(att.feature, vec![1.0, 2.0], "two imagined features average");
+    assert_eq!(att.panoramas, vec![PanoramaHandle(5), PanoramaHandle(6)]);
+    assert_eq!(m.imagination().len(), 0, "no imagination node is created");
+
+    let a = m.graph().node("A").expect("A");
+    let err = m.attach_imagined(a, vec![0.0, 1.0], PanoramaHandle(7)).expect_err("A is current");
+    assert!(err.to_string().contains('A'), "{err}");
+    assert!(m.attach_imagined(node, vec![f32::NAN, 0.0], PanoramaHandle(8)).is_err());
+    assert!(matches!(
+        m.attach_imagined(node, vec![1.0], PanoramaHandle(9)),
+        Err(GraphError::DimensionMismatch { expected: 2, got: 1, .. })
+    ));
+}

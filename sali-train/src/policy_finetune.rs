@@ -287,11 +287,12 @@ impl PolicyWorld {
         feedback: Feedback,
     ) -> Result<sali_eval::Summary> {
         let agent = Agent {
-            model,
+            model: model.into(),
             tokenizer: &self.tokenizer,
             features: &self.features,
             connectivity: &self.connectivity,
             source: None,
+            imagination: None,
             config: AgentConfig { feedback, ..AgentConfig::default() },
         };
         let results = agent.run(episodes, &mut |_| {})?;

@@ -266,6 +266,7 @@ impl Navigator for GradNavigator<'_> {
             fused_logits: host_f32(&out.fused_logits)?,
             fused_probs: host_f32(&probs)?,
             obj_logits: out.obj_logits.as_ref().map(host_f32).transpose()?,
+            gamma: None,
         };
         self.fused.push(out.fused_logits);
         self.objects.push(out.obj_logits);

@@ -131,11 +131,12 @@ fn run_agent(
     let source: Arc<dyn ObservationSource> =
         Arc::new(RenderSource::from_world_dir(a.world, &scans, PanoramaConfig { height: 64 }, ViewConfig::default())?);
     let agent = Agent {
-        model: &model,
+        model: (&model).into(),
         tokenizer: &tokenizer,
         features: features.as_ref(),
         connectivity,
         source: Some(source),
+        imagination: None,
         config: AgentConfig::default(),
     };
 
