@@ -47,7 +47,7 @@ pub use error::{PolicyError, Result};
 pub use features::{FEATURE_VERSION, FeatureFile, FeatureWriter, ObjectFeatures, ObjectRecord, VIEWS_PER_VIEWPOINT};
 pub use model::{GlocalTextPathNavCMT, NavigationInputs, NavigationOutputs, TextContext};
 pub use panorama::{PanoramaInputs, PanoramaOutputs};
-pub use sali::{Gamma, ImaginationInputs, SaliConfig, SaliOutputs, SaliPolicy};
+pub use sali::{Gamma, ImaginationInputs, SaliConfig, SaliOutputs, SaliPolicy, sali_init_from_duet};
 pub use sali_io::write_atomically;
 pub use tokenizer::{BertTokenizer, DUET_MAX_INSTR_LEN};
 pub use view_encoder::{

@@ -133,6 +133,27 @@ impl SaliPolicy {
         })
     }
 
+    /// Load a safetensors file and insist that every key in it is used — except a dynamic-γ head when γ is fixed
+    /// (one checkpoint serves both rows of Table 5).
+    pub fn from_safetensors(
+        path: &std::path::Path,
+        cfg: &Config,
+        sali: SaliConfig,
+        device: &candle_core::Device,
+    ) -> Result<Self> {
+        let weights = crate::weights::Weights::from_safetensors(path, device)?;
+        let model = Self::load(weights.root(), cfg, sali)?;
+        let unused: Vec<String> = weights
+            .unused_keys()
+            .into_iter()
+            .filter(|k| !(matches!(sali.gamma, Gamma::Fixed(_)) && k.starts_with("imagination_fuse_linear.")))
+            .collect();
+        match unused.first() {
+            None => Ok(model),
+            Some(first) => Err(crate::PolicyError::UnusedWeights { count: unused.len(), first: first.clone() }),
+        }
+    }
+
     /// The DUET part.
     pub fn duet(&self) -> &GlocalTextPathNavCMT {
         &self.duet
@@ -320,4 +341,39 @@ fn masked_mean(x: &Tensor, masks: &Tensor) -> Result<Tensor> {
     let sum = x.broadcast_mul(&m)?.sum(1)?;
     let count = masks.sum_keepdim(1)?.clamp(1.0, f64::MAX)?;
     Ok(sum.broadcast_div(&count)?)
+}
+
+/// SALI's weights started from a trained DUET checkpoint (what `cargo xtask train sali` fine-tunes from): DUET's keys
+/// unchanged; the imagination node encoder a copy of the global map's node embedding
+/// (`global_encoder.gmap_{pos,step}_embeddings`), the imagination score head a copy of `global_sap_head`, so an
+/// imagined node is first embedded and scored as a real one would be; the γ head's hidden layers a copy of
+/// `sap_fuse_linear`'s (same shape, `[2D] → D`) and its output layer zero, so γ starts at sigmoid(0) = 0.5 — the
+/// paper's fixed γ — and training moves it.
+pub fn sali_init_from_duet(
+    duet: &std::collections::HashMap<String, Tensor>,
+) -> Result<std::collections::HashMap<String, Tensor>> {
+    let get = |k: &str| {
+        duet.get(k).cloned().ok_or_else(|| crate::PolicyError::Config(format!("DUET checkpoint has no `{k}`")))
+    };
+    let mut out = duet.clone();
+    const HEAD: [&str; 6] = ["net.0.weight", "net.0.bias", "net.2.weight", "net.2.bias", "net.3.weight", "net.3.bias"];
+    let embedding = ["0.weight", "0.bias", "1.weight", "1.bias"].map(|k| format!("gmap_pos_embeddings.{k}"));
+    let copies = embedding
+        .iter()
+        .map(|k| (format!("imagination_encoder.{k}"), format!("global_encoder.{k}")))
+        .chain(std::iter::once((
+            "imagination_encoder.gmap_step_embeddings.weight".to_string(),
+            "global_encoder.gmap_step_embeddings.weight".to_string(),
+        )))
+        .chain(HEAD.iter().map(|k| (format!("imagination_sap_head.{k}"), format!("global_sap_head.{k}"))));
+    for (to, from) in copies {
+        out.insert(to, get(&from)?);
+    }
+    for k in ["net.0.weight", "net.0.bias", "net.2.weight", "net.2.bias"] {
+        out.insert(format!("imagination_fuse_linear.{k}"), get(&format!("sap_fuse_linear.{k}"))?);
+    }
+    for k in ["net.3.weight", "net.3.bias"] {
+        out.insert(format!("imagination_fuse_linear.{k}"), get(&format!("sap_fuse_linear.{k}"))?.zeros_like()?);
+    }
+    Ok(out)
 }

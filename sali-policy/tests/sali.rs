@@ -343,3 +343,35 @@ fn hybrid_step_trains() {
         assert!(norm > 0.0 && norm.is_finite(), "{key}: gradient norm {norm}");
     }
 }
+
+/// SALI started from DUET: γ is exactly 0.5 (the paper's fixed value), so the dynamic and fixed forms agree bit for
+/// bit, and the checkpoint loads with and without the γ head.
+#[test]
+fn sali_from_duet_starts_at_gamma_one_half() {
+    let cfg = Config::tiny();
+    let duet_weights = Weights::random(11, 0.1, &Device::Cpu);
+    GlocalTextPathNavCMT::load(duet_weights.root(), &cfg).expect("duet");
+    let init = sali_policy::sali_init_from_duet(&duet_weights.loaded_tensors()).expect("init");
+    let dir = tempfile::tempdir().expect("tmp");
+    let path = dir.path().join("sali.safetensors");
+    candle_core::safetensors::save(&init, &path).expect("save");
+    let dynamic = SaliPolicy::from_safetensors(&path, &cfg, SaliConfig::default(), &Device::Cpu).expect("dynamic");
+    let fixed = SaliPolicy::from_safetensors(&path, &cfg, SaliConfig { gamma: Gamma::Fixed(0.5) }, &Device::Cpu)
+        .expect("fixed ignores the γ head");
+    let inp = step_inputs(&cfg, 5);
+    let imag = imagination(&cfg, 9, vec![1, 1, 1]);
+    let a = dynamic.forward_navigation(&text(dynamic.duet()), &inp, Some(&imag)).expect("dynamic step");
+    let b = fixed.forward_navigation(&text(fixed.duet()), &inp, Some(&imag)).expect("fixed step");
+    assert_eq!(row(a.gamma.as_ref().expect("gamma")), vec![0.5]);
+    assert_eq!(bits(&a.navigation.fused_logits), bits(&b.navigation.fused_logits));
+
+    let mut missing = init.clone();
+    missing.remove("imagination_sap_head.net.0.weight");
+    candle_core::safetensors::save(&missing, &path).expect("save");
+    let err = SaliPolicy::from_safetensors(&path, &cfg, SaliConfig::default(), &Device::Cpu).expect_err("missing");
+    assert!(err.to_string().contains("imagination_sap_head.net.0.weight"), "{err}");
+    let mut duet_only = duet_weights.loaded_tensors();
+    duet_only.remove("global_sap_head.net.0.weight");
+    let err = sali_policy::sali_init_from_duet(&duet_only).expect_err("no head");
+    assert!(err.to_string().contains("global_sap_head.net.0.weight"), "{err}");
+}
