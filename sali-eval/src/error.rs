@@ -58,6 +58,9 @@ pub enum EvalError {
     /// A REVERIE target object is visible from no viewpoint of its scan.
     #[error("instruction {instr_id}: object {obj_id} of scan {scan} is visible from no viewpoint in the bboxes file")]
     InvisibleObject { instr_id: String, scan: String, obj_id: String },
+    /// Two runs compared item by item do not cover the same instructions, or the comparison is ill-posed.
+    #[error("paired comparison: {message}")]
+    Pairing { message: String },
 }
 
 /// `Result` with [`EvalError`].

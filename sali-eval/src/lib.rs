@@ -26,6 +26,7 @@
 //! ```
 
 pub mod annotations;
+pub mod bootstrap;
 pub mod connectivity;
 mod error;
 mod fast_submission;

@@ -40,6 +40,7 @@ mod policy_data;
 mod policy_finetune;
 mod policy_pretrain;
 mod policy_rollout;
+mod sali_finetune;
 mod spade_data;
 mod spade_training;
 mod view_data;
@@ -70,6 +71,9 @@ pub use policy_finetune::{
 };
 pub use policy_pretrain::{
     PolicyPretrainConfig, PolicyPretrainInputs, PolicyPretrainReport, PolicyStepRecord, SapValidation, pretrain_policy,
+};
+pub use sali_finetune::{
+    SALI_TRAINED, SaliFinetuneConfig, SaliFinetuneInputs, SaliFinetuneReport, finetune_sali, load_policy_dir,
 };
 pub use spade_data::{SpadeBatch, SpadeBatches, SpadeDataConfig, SpadePair};
 pub use spade_training::{SpadeTrainConfig, train_spade};

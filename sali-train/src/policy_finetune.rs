@@ -255,6 +255,11 @@ impl PolicyWorld {
         })
     }
 
+    /// REVERIE's object visibility (`None` for R2R).
+    pub fn visibility(&self) -> Option<&ObjectVisibility> {
+        self.visibility.as_ref()
+    }
+
     /// The split's episodes (an error when the world has none).
     pub fn episodes(&self, split: &str) -> Result<Vec<Episode>> {
         let episodes = load_episodes(&self.world, self.task, split)?;
@@ -511,7 +516,7 @@ pub fn finetune_policy(
 }
 
 /// The loadable part of a policy directory: weights, config and vocabulary, each atomically.
-fn save_policy(dir: &Path, weights: &HashMap<String, Tensor>, model: &Config, vocab: &Path) -> Result<()> {
+pub(crate) fn save_policy(dir: &Path, weights: &HashMap<String, Tensor>, model: &Config, vocab: &Path) -> Result<()> {
     save_tensors(weights, &dir.join(POLICY_WEIGHTS_FILE))?;
     let config = serde_json::to_vec_pretty(model)
         .map_err(|e| TrainError::Json { path: dir.join(POLICY_CONFIG_FILE), message: e.to_string() })?;

@@ -13,12 +13,12 @@ use candle_core::{DType, Device, Tensor};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sali_agent::{
-    EpisodeRecord, FeatureSource, NavigationStep, Navigator, PanoramaStep, StepObservation, encode_instructions,
-    host_f32, navigation_inputs, panorama_inputs,
+    EpisodeRecord, FeatureSource, NavigationStep, Navigator, PanoramaStep, Policy, StepObservation,
+    encode_instructions, host_f32, imagination_inputs, navigation_inputs, panorama_inputs,
 };
 use sali_graph::{PolicyInputs, StepPanorama};
 use sali_policy::pretrain::{IGNORE_INDEX, cross_entropy, imitation_loss};
-use sali_policy::{GlocalTextPathNavCMT, PanoramaInputs, TextContext};
+use sali_policy::{PanoramaInputs, TextContext};
 
 /// How far the mirrored node embeddings may drift from the memory's host copy (f32 sums in another order).
 const MIRROR_ATOL: f32 = 1e-4;
@@ -36,7 +36,7 @@ struct Mirror {
 
 /// `GlocalTextPathNavCMT` on trainable weights, recording each step's graph-carrying outputs.
 pub(crate) struct GradNavigator<'a> {
-    model: &'a GlocalTextPathNavCMT,
+    model: Policy<'a>,
     features: &'a dyn FeatureSource,
     text: TextContext,
     with_objects: bool,
@@ -58,18 +58,19 @@ pub(crate) struct GradNavigator<'a> {
 impl<'a> GradNavigator<'a> {
     /// Encode the instructions once (DUET shares `txt_embeds` across the rollout's steps).
     pub(crate) fn new(
-        model: &'a GlocalTextPathNavCMT,
+        model: impl Into<Policy<'a>>,
         tokenizer: &sali_policy::BertTokenizer,
         features: &'a dyn FeatureSource,
         instructions: &[&str],
         feat_dropout: f64,
         seed: u64,
     ) -> crate::Result<Self> {
+        let model = model.into();
         Ok(Self {
             model,
             features,
-            text: encode_instructions(model, tokenizer, instructions)?,
-            with_objects: model.config().has_objects(),
+            text: encode_instructions(model.duet(), tokenizer, instructions)?,
+            with_objects: model.duet().config().has_objects(),
             feat_dropout,
             rng: ChaCha8Rng::seed_from_u64(seed),
             mirrors: (0..instructions.len()).map(|_| Mirror::default()).collect(),
@@ -96,7 +97,8 @@ impl<'a> GradNavigator<'a> {
 
     /// `[B, Lg, D]` node embeddings with gradient: one averaging matrix over every step's panorama rows so far.
     fn gmap_img_embeds(&self, inputs: &PolicyInputs) -> crate::Result<Tensor> {
-        let (b, lg, d) = (inputs.gmap_masks.shape[0], inputs.gmap_masks.shape[1], self.model.config().hidden_size);
+        let (b, lg, d) =
+            (inputs.gmap_masks.shape[0], inputs.gmap_masks.shape[1], self.model.duet().config().hidden_size);
         let offsets: Vec<usize> = self
             .panos
             .iter()
@@ -190,7 +192,7 @@ impl Navigator for GradNavigator<'_> {
             obj_img_fts: inputs.obj_img_fts.as_ref().map(|o| self.dropout(o)).transpose()?,
             ..inputs
         };
-        let out = self.model.forward_panorama(&inputs)?;
+        let out = self.model.duet().forward_panorama(&inputs)?;
         let view_lens: Vec<usize> = inputs.view_lens.to_vec1::<i64>()?.into_iter().map(|n| n as usize).collect();
         let obj_lens: Vec<usize> = object_ids.iter().map(Vec::len).collect();
         let (b, lp, d) = out.pano_embeds.dims3()?;
@@ -260,7 +262,12 @@ impl Navigator for GradNavigator<'_> {
         } else {
             Tensor::cat(&[&vp, &Tensor::zeros((b, lv - vp.dim(1)?, d_model), DType::F32, &Device::Cpu)?], 1)?
         };
-        let out = self.model.forward_navigation(&self.text, &nav)?;
+        // SALI: imagination nodes and merged features are host constants (imagined panoramas went through the
+        // frozen panorama encoder); the gradient reaches the imagination encoder, the map and text encoders and γ.
+        let out = match self.model {
+            Policy::Duet(m) => m.forward_navigation(&self.text, &nav)?,
+            Policy::Sali(s) => s.forward_navigation(&self.text, &nav, imagination_inputs(inputs)?.as_ref())?.navigation,
+        };
         let probs = candle_nn::ops::softmax_last_dim(&out.fused_logits)?;
         let step = NavigationStep {
             fused_logits: host_f32(&out.fused_logits)?,

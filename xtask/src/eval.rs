@@ -1,9 +1,10 @@
 //! `cargo xtask eval`: the project's main job.
 //!
-//! With `--world DIR`, the agent runs a split of that world (`crate::eval_agent`) and its submission is scored.
-//! Without it (until trained weights are committed), the main job scores the committed tiny example
-//! (`fixtures/tiny`: a hand-made graph, R2R and REVERIE annotations and submissions) under both protocols, prints the
-//! results tables and writes `metrics_<task>_<protocol>.json` and per-item scores to the output folder.
+//! With no flags: the SALI agent (hybrid memory, M = 2, N̄ = 4, K = 2) with the committed weights on the committed
+//! world's val_unseen split (`crate::eval_agent`), its submission scored by sali-eval. Flags select the world, split,
+//! task, memory and the imagination ablations of the paper's Tables 2–5. `--example` scores the committed tiny
+//! example instead (`fixtures/tiny`: a hand-made graph, R2R and REVERIE annotations and submissions) under both
+//! protocols, writing `metrics_<task>_<protocol>.json` and per-item scores to the output folder.
 
 use std::path::{Path, PathBuf};
 
@@ -13,45 +14,58 @@ use sali_eval::{
     Annotations, Connectivity, EvalConfig, Evaluator, ObjectVisibility, Protocol, Submission, SubmissionFormat,
 };
 
+use crate::imagination::{ImaginationFlags, Memory};
+
 /// Flags of `cargo xtask eval`.
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
-    /// Folder with the example data (connectivity/, R2R_tiny.json, REVERIE_tiny.json, BBoxes_tiny.json, submissions).
-    #[arg(long, default_value = "fixtures/tiny")]
+    /// Score the committed tiny example (both protocols) instead of running the agent.
+    #[arg(long)]
+    pub example: bool,
+    /// Folder of the example (connectivity/, R2R_tiny.json, REVERIE_tiny.json, BBoxes_tiny.json, submissions).
+    #[arg(long, default_value = "fixtures/tiny", requires = "example")]
     pub data: PathBuf,
-    /// Output folder for metrics and per-item scores.
+    /// Output folder for the submission, metrics and pictures.
     #[arg(long, default_value = "runs/eval")]
     pub out: PathBuf,
-    /// Run the agent on this world folder (written by `gen-world`) instead of scoring the tiny example.
-    #[arg(long)]
-    pub world: Option<PathBuf>,
-    /// Split of the world to run (with --world).
-    #[arg(long, default_value = "val_unseen", requires = "world")]
+    /// World folder (written by `gen-world`) the agent runs on.
+    #[arg(long, default_value = "fixtures/world")]
+    pub world: PathBuf,
+    /// Split of the world to run.
+    #[arg(long, default_value = "val_unseen")]
     pub split: String,
-    /// Task (with --world).
-    #[arg(long, value_enum, default_value_t = Task::R2r, requires = "world")]
+    /// Task.
+    #[arg(long, value_enum, default_value_t = Task::R2r)]
     pub task: Task,
-    /// Memory of the agent (with --world).
-    #[arg(long, value_enum, default_value_t = crate::eval_agent::Memory::Reality, requires = "world")]
-    pub memory: crate::eval_agent::Memory,
-    /// Policy folder with config.json, weights.safetensors and optionally vocab.txt (with --world; default
-    /// `fixtures/weights/policy-<task>`).
-    #[arg(long, requires = "world")]
+    /// Memory of the agent.
+    #[arg(long, value_enum, default_value_t = Memory::Hybrid)]
+    pub memory: Memory,
+    /// Policy folder with config.json, weights.safetensors and optionally vocab.txt (default
+    /// `fixtures/weights/sali-<task>` for an imagination or hybrid memory, `fixtures/weights/policy-<task>` for reality).
+    #[arg(long)]
     pub weights: Option<PathBuf>,
-    /// View (and REVERIE object) features of the world, written by `cargo xtask features` (with --world; default:
-    /// the oracle-style semantic-histogram baseline, computed from the world's renderer).
-    #[arg(long, requires = "world")]
+    /// View (and REVERIE object) features of the world, written by `cargo xtask features` (default: the world's
+    /// `features.safetensors` if it has one, else computed now with `--view-encoder` into the output folder).
+    #[arg(long)]
     pub features: Option<PathBuf>,
-    /// Print sali-eval's JSON object instead of the tables (with --world).
-    #[arg(long, requires = "world")]
+    /// Use the oracle-style semantic-histogram features (computed from the world's renderer) instead.
+    #[arg(long, conflicts_with = "features")]
+    pub histogram_features: bool,
+    /// Run only the first N episodes of the split.
+    #[arg(long)]
+    pub episodes: Option<usize>,
+    /// Print sali-eval's JSON object instead of the tables.
+    #[arg(long)]
     pub json: bool,
-    /// A control to read the agent's score against (with --world): its episodes with other paths' instructions,
-    /// or a random walk without a model.
-    #[arg(long, value_enum, default_value_t = crate::eval_agent::Control::None, requires = "world")]
+    /// A control to read the agent's score against: its episodes with other paths' instructions, or a random walk
+    /// without a model.
+    #[arg(long, value_enum, default_value_t = crate::eval_agent::Control::None)]
     pub control: crate::eval_agent::Control,
-    /// Seed of the control's draws.
-    #[arg(long, default_value_t = 0, requires = "world")]
+    /// Seed of the control's draws and of imagination's noise.
+    #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    #[command(flatten)]
+    pub imagination: ImaginationFlags,
 }
 
 /// `--task`.
@@ -65,23 +79,37 @@ pub enum Task {
 
 pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     let root = crate::project_root();
-    if let Some(world) = &args.world {
+    if !args.example {
         let task = match args.task {
             Task::R2r => sali_agent::TaskKind::R2r,
             Task::Reverie => sali_agent::TaskKind::Reverie,
         };
+        let imagination = args.imagination.settings(args.memory)?;
         let weights = match &args.weights {
             Some(w) => root.join(w),
-            None => root.join("fixtures/weights").join(format!("policy-{}", task.name())),
+            None => default_weights(&root, args.memory, task),
+        };
+        let world = root.join(&args.world);
+        let out = root.join(&args.out);
+        let features = if args.histogram_features {
+            None
+        } else {
+            Some(match &args.features {
+                Some(f) => root.join(f),
+                None => world_features(&world, &root.join(&args.imagination.view_encoder), &out)?,
+            })
         };
         return crate::eval_agent::run(&crate::eval_agent::AgentRun {
-            world: &root.join(world),
+            world: &world,
             split: &args.split,
             task,
             memory: args.memory,
+            imagination,
+            imagination_flags: &args.imagination,
             weights: &weights,
-            features: args.features.as_ref().map(|f| root.join(f)).as_deref(),
-            out: &root.join(&args.out),
+            features: features.as_deref(),
+            max_episodes: args.episodes,
+            out: &out,
             json: args.json,
             control: args.control,
             seed: args.seed,
@@ -127,4 +155,26 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
 
 fn write(path: &Path, text: &str) -> anyhow::Result<()> {
     crate::output::write(path, text.as_bytes())
+}
+
+/// The committed policy of a memory and task.
+pub fn default_weights(root: &Path, memory: Memory, task: sali_agent::TaskKind) -> PathBuf {
+    let kind = if memory == Memory::Reality { "policy" } else { "sali" };
+    root.join("fixtures/weights").join(format!("{kind}-{}", task.name()))
+}
+
+/// The world's feature file: its own `features.safetensors`, or one computed now with the view encoder into `out`.
+pub fn world_features(world: &Path, view_encoder: &Path, out: &Path) -> anyhow::Result<PathBuf> {
+    let own = world.join("features.safetensors");
+    if own.is_file() {
+        return Ok(own);
+    }
+    let path = out.join("features.safetensors");
+    eprintln!("computing the view-encoder features of {} into {}", world.display(), path.display());
+    crate::features::run(&crate::features::FeaturesArgs {
+        world: world.to_path_buf(),
+        weights: view_encoder.to_path_buf(),
+        out: Some(path.clone()),
+    })?;
+    Ok(path)
 }

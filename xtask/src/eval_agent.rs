@@ -1,6 +1,7 @@
-//! `cargo xtask eval --world DIR --split SPLIT --task r2r|reverie --memory reality`: run the agent over a world's
-//! split, write the submission, and score it with sali-eval (official protocol).
+//! `cargo xtask eval --world DIR --split SPLIT --task r2r|reverie --memory reality|imagination|hybrid`: run the agent
+//! over a world's split, write the submission, and score it with sali-eval (official protocol).
 
+use std::io::IsTerminal;
 use std::path::Path;
 use std::sync::Arc;
 
@@ -17,14 +18,9 @@ use sali_eval::{
     SubmissionFormat,
 };
 use sali_policy::BertTokenizer;
-use sali_policy::{Config, GlocalTextPathNavCMT};
+use sali_policy::{Config, Gamma, GlocalTextPathNavCMT, SaliConfig, SaliPolicy};
 
-/// Which memory the agent keeps (the paper's Table 2 rows); only reality runs until imagination lands.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Memory {
-    /// Real nodes only (M = 0).
-    Reality,
-}
+use crate::imagination::{ImaginationFlags, ImaginationKit, ImaginationSettings, Memory, load_kit};
 
 /// What the run is compared against (`--control`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -44,9 +40,15 @@ pub struct AgentRun<'a> {
     pub split: &'a str,
     pub task: TaskKind,
     pub memory: Memory,
+    /// Imagination settings (checked against the memory).
+    pub imagination: ImaginationSettings,
+    /// Where the imagination models and the view encoder are.
+    pub imagination_flags: &'a ImaginationFlags,
     pub weights: &'a Path,
     /// A feature file of the world (`cargo xtask features`); `None`: the semantic-histogram baseline.
     pub features: Option<&'a Path>,
+    /// Run only the first this many episodes.
+    pub max_episodes: Option<usize>,
     pub out: &'a Path,
     pub json: bool,
     pub control: Control,
@@ -54,8 +56,10 @@ pub struct AgentRun<'a> {
 }
 
 pub fn run(a: &AgentRun<'_>) -> anyhow::Result<()> {
-    let Memory::Reality = a.memory;
     let mut episodes = load_episodes(a.world, a.task, a.split)?;
+    if let Some(n) = a.max_episodes {
+        episodes.truncate(n);
+    }
     if a.control == Control::ShuffledInstructions {
         episodes = sali_agent::shuffle_instructions(&episodes, a.seed)?;
     }
@@ -70,85 +74,162 @@ pub fn run(a: &AgentRun<'_>) -> anyhow::Result<()> {
     score(a, &results, &connectivity, &label)
 }
 
+/// What every run on one world shares: graphs, features, tokenizer, panoramas and the policy's config.
+pub struct EvalContext {
+    pub data: Arc<WorldData>,
+    pub tokenizer: BertTokenizer,
+    pub features: Box<dyn FeatureSource>,
+    pub features_label: &'static str,
+    pub source: Arc<dyn ObservationSource>,
+    pub cfg: Config,
+}
+
+impl EvalContext {
+    /// Open `world` for `task` with the config beside `weights` and the features of `features` (`None`: the
+    /// semantic-histogram baseline).
+    pub fn open(world: &Path, task: TaskKind, weights: &Path, features: Option<&Path>) -> anyhow::Result<Self> {
+        let cfg_path = weights.join("config.json");
+        if !cfg_path.is_file() || !weights.join("weights.safetensors").is_file() {
+            bail!(
+                "no policy weights in {} (need config.json and weights.safetensors; pass --weights DIR)",
+                weights.display()
+            );
+        }
+        let cfg = Config::from_file(&cfg_path).with_context(|| format!("reading {}", cfg_path.display()))?;
+        if (task == TaskKind::Reverie) != cfg.has_objects() {
+            bail!(
+                "{}: a {} model (obj_feat_size {}) cannot run task {}",
+                cfg_path.display(),
+                if cfg.has_objects() { "REVERIE" } else { "R2R" },
+                cfg.obj_feat_size,
+                task.name()
+            );
+        }
+        let vocab = [weights.join("vocab.txt"), crate::project_root().join("fixtures/vocab.txt")]
+            .into_iter()
+            .find(|p| p.is_file())
+            .context("no vocab.txt beside the weights nor in fixtures/")?;
+        let tokenizer =
+            BertTokenizer::from_vocab_file(&vocab, 200).with_context(|| format!("reading {}", vocab.display()))?;
+        let data = Arc::new(WorldData::from_dir(world).with_context(|| format!("reading {}", world.display()))?);
+        let bboxes_path = world.join("reverie/BBoxes.json");
+        let bboxes: Option<BBoxesFile> = match task {
+            TaskKind::R2r => None,
+            TaskKind::Reverie => Some(
+                serde_json::from_slice(
+                    &std::fs::read(&bboxes_path).with_context(|| format!("reading {}", bboxes_path.display()))?,
+                )
+                .with_context(|| format!("parsing {}", bboxes_path.display()))?,
+            ),
+        };
+        let (features, features_label): (Box<dyn FeatureSource>, &'static str) = match features {
+            Some(path) => {
+                let file = sali_policy::FeatureFile::open(path)
+                    .with_context(|| format!("opening the feature file {}", path.display()))?;
+                file.ensure_feature_size(cfg.image_feat_size)
+                    .with_context(|| format!("{} does not fit {}", path.display(), cfg_path.display()))?;
+                (Box::new(FileFeatures::new(file, HistogramConfig::default().max_objects)), "view-encoder features")
+            }
+            None => {
+                let config = HistogramConfig { dim: cfg.image_feat_size, ..HistogramConfig::default() };
+                (Box::new(SemanticHistogramFeatures::new(data.clone(), bboxes, config)?), "histogram features")
+            }
+        };
+        let scans: Vec<String> = data.scans().map(str::to_owned).collect();
+        // Panoramas at the imagination models' height (64 rows), only rendered when imagination asks.
+        let source: Arc<dyn ObservationSource> = Arc::new(RenderSource::from_world_dir(
+            world,
+            &scans,
+            PanoramaConfig { height: 64 },
+            ViewConfig::default(),
+        )?);
+        Ok(Self { data, tokenizer, features, features_label, source, cfg })
+    }
+}
+
+/// One run's imagination: the loaded kit, the tree of its setting, and the cache it shares with other runs.
+#[derive(Clone, Copy)]
+pub struct RunImagination<'a> {
+    pub kit: &'a ImaginationKit,
+    pub tree: &'a sali_imagine::ImaginationTree,
+    pub cache: &'a sali_agent::ImaginationCache,
+}
+
+/// Run `policy` over `episodes` with the settings' memory; the results and the seconds taken.
+pub fn run_episodes(
+    ctx: &EvalContext,
+    connectivity: &Connectivity,
+    policy: &LoadedPolicy,
+    settings: &ImaginationSettings,
+    imagination: Option<RunImagination<'_>>,
+    episodes: &[sali_agent::Episode],
+    label: &str,
+) -> anyhow::Result<(Vec<sali_agent::EpisodeResult>, f64)> {
+    if settings.memory != sali_agent::MemoryMode::Reality && imagination.is_none() {
+        bail!("memory `{}` without the imagination models", settings.memory.name());
+    }
+    let memory = sali_graph::MemoryConfig {
+        pruning: sali_graph::PruningConfig {
+            max_imagined: settings.max_imagined,
+            ..sali_graph::PruningConfig::default()
+        },
+    };
+    let agent = Agent {
+        model: policy.policy(),
+        tokenizer: &ctx.tokenizer,
+        features: ctx.features.as_ref(),
+        connectivity,
+        source: Some(ctx.source.clone()),
+        imagination: imagination.map(|i| i.kit.parts(i.tree, Some(i.cache))),
+        config: AgentConfig { memory_mode: settings.memory, memory, ..AgentConfig::default() },
+    };
+    let bar = if std::io::stderr().is_terminal() {
+        indicatif::ProgressBar::new(episodes.len() as u64)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{msg} {bar:40} {pos}/{len} episodes, {elapsed} (eta {eta})")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar.set_message(label.to_owned());
+    let start = std::time::Instant::now();
+    let results = agent.run(episodes, &mut |done| bar.set_position(done as u64))?;
+    bar.finish_and_clear();
+    Ok((results, start.elapsed().as_secs_f64()))
+}
+
 /// The policy over `episodes`; the results and a label for the table.
 fn run_agent(
     a: &AgentRun<'_>,
     episodes: &[sali_agent::Episode],
     connectivity: &Connectivity,
 ) -> anyhow::Result<(Vec<sali_agent::EpisodeResult>, String)> {
-    let cfg_path = a.weights.join("config.json");
-    let weights_path = a.weights.join("weights.safetensors");
-    if !cfg_path.is_file() || !weights_path.is_file() {
-        bail!(
-            "no policy weights in {} (need config.json and weights.safetensors; pass --weights DIR)",
-            a.weights.display()
+    let ctx = EvalContext::open(a.world, a.task, a.weights, a.features)?;
+    let policy = LoadedPolicy::load(&a.weights.join("weights.safetensors"), &ctx.cfg, a.memory, a.imagination.gamma)?;
+    let kit = match a.memory {
+        Memory::Reality => None,
+        _ => Some(load_kit(&crate::project_root(), a.imagination_flags, &a.imagination, &ctx.data, a.seed)?),
+    };
+    let cache = sali_agent::ImaginationCache::new();
+    let imagination = kit.as_ref().map(|k| RunImagination { kit: k, tree: &k.tree, cache: &cache });
+    let label = format!("{} {}", a.task.name(), a.split);
+    let (results, seconds) = run_episodes(&ctx, connectivity, &policy, &a.imagination, imagination, episodes, &label)?;
+    let stats = cache.stats();
+    if a.memory != Memory::Reality {
+        eprintln!(
+            "imagination: {} trees ({} panoramas) imagined, {} from the cache; tree {:.1} s, encoding {:.1} s",
+            stats.trees, stats.panoramas, stats.cache_hits, stats.tree_seconds, stats.encode_seconds,
         );
     }
-    let cfg = Config::from_file(&cfg_path).with_context(|| format!("reading {}", cfg_path.display()))?;
-    if (a.task == TaskKind::Reverie) != cfg.has_objects() {
-        bail!(
-            "{}: a {} model (obj_feat_size {}) cannot run task {}",
-            cfg_path.display(),
-            if cfg.has_objects() { "REVERIE" } else { "R2R" },
-            cfg.obj_feat_size,
-            a.task.name()
-        );
-    }
-    let model = GlocalTextPathNavCMT::from_safetensors(&weights_path, &cfg, &Device::Cpu)
-        .with_context(|| format!("the weights {} do not fit {}", weights_path.display(), cfg_path.display()))?;
-    let vocab = [a.weights.join("vocab.txt"), crate::project_root().join("fixtures/vocab.txt")]
-        .into_iter()
-        .find(|p| p.is_file())
-        .context("no vocab.txt beside the weights nor in fixtures/")?;
-    let tokenizer =
-        BertTokenizer::from_vocab_file(&vocab, 200).with_context(|| format!("reading {}", vocab.display()))?;
-
-    let data = Arc::new(WorldData::from_dir(a.world).with_context(|| format!("reading {}", a.world.display()))?);
-    let bboxes_path = a.world.join("reverie/BBoxes.json");
-    let bboxes: Option<BBoxesFile> = match a.task {
-        TaskKind::R2r => None,
-        TaskKind::Reverie => Some(
-            serde_json::from_slice(
-                &std::fs::read(&bboxes_path).with_context(|| format!("reading {}", bboxes_path.display()))?,
-            )
-            .with_context(|| format!("parsing {}", bboxes_path.display()))?,
-        ),
-    };
-    let (features, features_label): (Box<dyn FeatureSource>, &str) = match a.features {
-        Some(path) => {
-            let file = sali_policy::FeatureFile::open(path)
-                .with_context(|| format!("opening the feature file {}", path.display()))?;
-            file.ensure_feature_size(cfg.image_feat_size)
-                .with_context(|| format!("{} does not fit {}", path.display(), cfg_path.display()))?;
-            (Box::new(FileFeatures::new(file, HistogramConfig::default().max_objects)), "view-encoder features")
-        }
-        None => {
-            let config = HistogramConfig { dim: cfg.image_feat_size, ..HistogramConfig::default() };
-            (Box::new(SemanticHistogramFeatures::new(data.clone(), bboxes, config)?), "histogram features")
-        }
-    };
-    let scans: Vec<String> = data.scans().map(str::to_owned).collect();
-    let source: Arc<dyn ObservationSource> =
-        Arc::new(RenderSource::from_world_dir(a.world, &scans, PanoramaConfig { height: 64 }, ViewConfig::default())?);
-    let agent = Agent {
-        model: (&model).into(),
-        tokenizer: &tokenizer,
-        features: features.as_ref(),
-        connectivity,
-        source: Some(source),
-        imagination: None,
-        config: AgentConfig::default(),
-    };
-
-    let bar = indicatif::ProgressBar::new(episodes.len() as u64).with_style(
-        indicatif::ProgressStyle::with_template("{msg} {bar:40} {pos}/{len} episodes, {elapsed} (eta {eta})")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    eprintln!(
+        "{:.2} s per episode ({} episodes, {:.1} s)",
+        seconds / episodes.len().max(1) as f64,
+        episodes.len(),
+        seconds
     );
-    bar.set_message(format!("{} {}", a.task.name(), a.split));
-    let results = agent.run(episodes, &mut |done| bar.set_position(done as u64))?;
-    bar.finish_and_clear();
     let control = if a.control == Control::ShuffledInstructions { ", shuffled instructions" } else { "" };
-    Ok((results, format!("reality ({features_label}{control})")))
+    Ok((results, format!("{} ({}{control})", a.imagination.label(), ctx.features_label)))
 }
 
 /// Write the submission and its records, score the file as written, print and write the metrics.
@@ -201,4 +282,44 @@ fn score(
 
 fn write(path: &Path, text: &str) -> anyhow::Result<()> {
     crate::output::write(path, text.as_bytes())
+}
+
+/// A policy checkpoint as the run needs it: DUET for reality, SALI for an imagination or hybrid memory (a SALI
+/// checkpoint also runs reality: without imagination inputs it is DUET exactly).
+pub enum LoadedPolicy {
+    Duet(GlocalTextPathNavCMT),
+    Sali(SaliPolicy),
+}
+
+impl LoadedPolicy {
+    pub fn load(path: &Path, cfg: &Config, memory: Memory, gamma: Gamma) -> anyhow::Result<Self> {
+        let sali = || {
+            SaliPolicy::from_safetensors(path, cfg, SaliConfig { gamma }, &Device::Cpu).with_context(|| {
+                format!(
+                    "{} is not a SALI checkpoint for this config (train one with `cargo xtask train sali`, or run \
+                     `--memory reality`)",
+                    path.display()
+                )
+            })
+        };
+        if memory != Memory::Reality {
+            return Ok(Self::Sali(sali()?));
+        }
+        match GlocalTextPathNavCMT::from_safetensors(path, cfg, &Device::Cpu) {
+            Ok(m) => Ok(Self::Duet(m)),
+            Err(sali_policy::PolicyError::UnusedWeights { first, .. }) if first.starts_with("imagination_") => {
+                Ok(Self::Sali(sali()?))
+            }
+            Err(e) => {
+                Err(anyhow::Error::new(e).context(format!("the weights {} do not fit the config", path.display())))
+            }
+        }
+    }
+
+    pub fn policy(&self) -> sali_agent::Policy<'_> {
+        match self {
+            Self::Duet(m) => m.into(),
+            Self::Sali(s) => s.into(),
+        }
+    }
 }

@@ -23,20 +23,33 @@ pub struct FeaturesArgs {
     pub out: Option<PathBuf>,
 }
 
-pub fn run(args: &FeaturesArgs) -> anyhow::Result<()> {
-    let manifest_path = args.weights.join(sali_train::MANIFEST_FILE);
+/// A trained view encoder (`cargo xtask train view-encoder`): the model, its training config and its manifest.
+pub(crate) struct ViewEncoderRun {
+    pub model: ViewEncoderPretraining,
+    pub cfg: ViewTrainConfig,
+    pub manifest: sali_train::Manifest,
+    pub weights_path: PathBuf,
+}
+
+/// Load a view-encoder run folder (`manifest.json` + its weights), every key used.
+pub(crate) fn load_view_encoder(dir: &std::path::Path) -> anyhow::Result<ViewEncoderRun> {
+    let manifest_path = dir.join(sali_train::MANIFEST_FILE);
     let manifest = load_manifest(&manifest_path).context("reading the view encoder's manifest")?;
     if manifest.model != "view-encoder" {
         bail!("{}: model {:?}, expected \"view-encoder\"", manifest_path.display(), manifest.model);
     }
     let cfg: ViewTrainConfig = serde_json::from_value(manifest.config.clone())
         .with_context(|| format!("{}: config", manifest_path.display()))?;
-    let weights_path = args.weights.join(&manifest.weights);
+    let weights_path = dir.join(&manifest.weights);
     let weights = Weights::from_safetensors(&weights_path, &Device::Cpu)?;
     let model = ViewEncoderPretraining::load(weights.root(), &cfg.encoder)
         .with_context(|| format!("loading {}", weights_path.display()))?;
     weights.ensure_all_used().with_context(|| format!("{}", weights_path.display()))?;
+    Ok(ViewEncoderRun { model, cfg, manifest, weights_path })
+}
 
+pub fn run(args: &FeaturesArgs) -> anyhow::Result<()> {
+    let ViewEncoderRun { model, cfg, manifest, weights_path } = load_view_encoder(&args.weights)?;
     let world = WorldViews::open(&args.world).with_context(|| format!("reading world {}", args.world.display()))?;
     let bboxes = read_bboxes(&args.world)?;
     let (mut writer, stats) = extract_features(

@@ -2,6 +2,7 @@
 //!
 //! Each task lives in its own module with a `run` function; `main` only parses flags and dispatches.
 
+mod ablate;
 mod bench_eval;
 mod check_parity;
 mod convert_duet;
@@ -11,6 +12,7 @@ mod features;
 mod fuzz;
 mod gen_vocab;
 mod gen_world;
+mod imagination;
 mod imagine_quality;
 mod output;
 mod reproject;
@@ -30,8 +32,10 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Task {
-    /// The main job: score the committed example (the SALI agent run will take this over).
+    /// The main job: the SALI agent on the committed world's val_unseen split, scored; flags select the ablations.
     Eval(eval::EvalArgs),
+    /// Every row of the paper's Tables 2–5 on the same episodes, with paired bootstrap intervals against reality.
+    Ablate(ablate::AblateArgs),
     /// Benchmarks that compare with the peers' Python code.
     #[command(subcommand)]
     Bench(BenchTask),
@@ -77,6 +81,7 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.task {
         Task::Eval(args) => eval::run(&args),
+        Task::Ablate(args) => ablate::run(&args),
         Task::Bench(BenchTask::Eval(args)) => bench_eval::run(&args),
         Task::GenWorld(args) => gen_world::run(&args),
         Task::GenVocab(args) => gen_vocab::run(&args),

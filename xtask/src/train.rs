@@ -41,6 +41,62 @@ pub enum TrainModel {
     PolicyPretrain(PolicyPretrainArgs),
     /// DUET's fine-tuning (DAgger: teacher + sampled rollouts with the SPL expert), from a pre-training run.
     Policy(PolicyArgs),
+    /// SALI fine-tuning with imagination in the loop, from a reality-only policy (imagination heads, map and text
+    /// encoders trained; `--iterations 0` writes the starting point).
+    Sali(SaliArgs),
+}
+
+/// Flags of `train sali`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct SaliArgs {
+    /// World directory (from `cargo xtask gen-world`): trains on its train split.
+    #[arg(long)]
+    pub world: PathBuf,
+    /// The world's feature file (`cargo xtask features`; made with `--view-encoder`).
+    #[arg(long)]
+    pub features: PathBuf,
+    /// The reality-only policy to start from (or a SALI run to continue).
+    #[arg(long, default_value = "fixtures/weights/policy-r2r")]
+    pub init: PathBuf,
+    /// Iterations (each: a teacher-forced rollout, plus a sampled one with `--sample-weight`, one optimiser step).
+    #[arg(long, default_value_t = 150)]
+    pub iterations: usize,
+    /// Constant learning rate.
+    #[arg(long, default_value_t = 1e-4)]
+    pub lr: f64,
+    /// Episodes per rollout.
+    #[arg(long, default_value_t = 8)]
+    pub batch: usize,
+    /// Weight of a sampled (DAgger) rollout per iteration; 0 = teacher forcing only (imagination is then cached
+    /// per training path).
+    #[arg(long, default_value_t = 0.0)]
+    pub sample_weight: f64,
+    /// Train on the episodes of the first this many training paths (0 = all).
+    #[arg(long, default_value_t = 40)]
+    pub train_paths: usize,
+    /// Seed of minibatch order, sampling, dropout and imagination's noise.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output directory; default `fixtures/weights/sali-r2r`.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Validate (the agent with imagination, argmax) every this many iterations.
+    #[arg(long, default_value_t = 50)]
+    pub eval_every: usize,
+    /// Stop after this many minutes of training, validating there.
+    #[arg(long)]
+    pub minutes: Option<f64>,
+    /// The split whose SR + SPL picks the best checkpoint.
+    #[arg(long, default_value = "val_unseen")]
+    pub val_split: String,
+    /// Validation episodes (the split's first ones).
+    #[arg(long, default_value_t = 24)]
+    pub val_episodes: usize,
+    /// The tokenizer's vocabulary.
+    #[arg(long, default_value = "fixtures/vocab.txt")]
+    pub vocab: PathBuf,
+    #[command(flatten)]
+    pub imagination: crate::imagination::ImaginationFlags,
 }
 
 /// Flags of `train policy`.
@@ -257,6 +313,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         }
         TrainModel::PolicyPretrain(a) => policy_pretrain(a),
         TrainModel::Policy(a) => policy(a),
+        TrainModel::Sali(a) => sali(a),
     }
 }
 
@@ -499,4 +556,82 @@ fn view_encoder(args: &ViewEncoderArgs) -> anyhow::Result<()> {
 
 fn display(p: &Path) -> String {
     p.display().to_string()
+}
+
+fn sali(args: &SaliArgs) -> anyhow::Result<()> {
+    use crate::imagination::{Memory, load_kit};
+    let settings = args.imagination.settings(Memory::Hybrid)?;
+    let (model, _) = sali_train::load_policy_dir(&args.init)
+        .with_context(|| format!("reading the policy {}", args.init.display()))?;
+    let task = if model.has_objects() { TaskKind::Reverie } else { TaskKind::R2r };
+    let data =
+        sali_env::WorldData::from_dir(&args.world).with_context(|| format!("reading {}", args.world.display()))?;
+    let root = crate::project_root();
+    let kit = load_kit(&root, &args.imagination, &settings, &data, args.seed)?;
+    let scans: Vec<String> = data.scans().map(str::to_owned).collect();
+    let source: std::sync::Arc<dyn sali_env::ObservationSource> =
+        std::sync::Arc::new(sali_env::RenderSource::from_world_dir(
+            &args.world,
+            &scans,
+            sali_env::PanoramaConfig { height: kit.weights.height() },
+            sali_env::ViewConfig::default(),
+        )?);
+    let cache = sali_agent::ImaginationCache::new();
+    let cfg = sali_train::SaliFinetuneConfig {
+        fixed_gamma: match settings.gamma {
+            sali_policy::Gamma::Dynamic => None,
+            sali_policy::Gamma::Fixed(g) => Some(g),
+        },
+        max_imagined: settings.max_imagined,
+        iterations: args.iterations,
+        lr: args.lr,
+        batch_size: args.batch,
+        sample_weight: args.sample_weight,
+        train_paths: args.train_paths,
+        eval_every: args.eval_every,
+        max_seconds: args.minutes.map(|m| m * 60.0),
+        val_split: args.val_split.clone(),
+        val_episodes: args.val_episodes,
+        seed: args.seed,
+        ..sali_train::SaliFinetuneConfig::small(task, model)
+    };
+    let inputs = sali_train::SaliFinetuneInputs {
+        world: args.world.clone(),
+        features: args.features.clone(),
+        vocab: args.vocab.clone(),
+        init: args.init.clone(),
+        imagination: kit.parts(&kit.tree, Some(&cache)),
+        source,
+    };
+    let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("fixtures/weights/sali-{}", task.name())));
+    let provenance = Provenance { command: command_line(), commit: commit(), world: args.world.clone() };
+    let start = std::time::Instant::now();
+    let report = sali_train::finetune_sali(&inputs, &cfg, &provenance, Some(&out), std::io::stderr().is_terminal())
+        .context("SALI fine-tuning")?;
+    let stats = cache.stats();
+    println!(
+        "SALI fine-tuning ({}): {} trained parameters, {} iterations in {:.1} s ({:.1} s per iteration); \
+         imagination: {} trees, {} from the cache, {:.0} s",
+        task.name(),
+        report.trained_parameters,
+        report.iterations_run,
+        start.elapsed().as_secs_f64(),
+        report.seconds_per_iteration,
+        stats.trees,
+        stats.cache_hits,
+        stats.tree_seconds + stats.encode_seconds
+    );
+    for v in &report.validation {
+        println!(
+            "  iteration {:>6}  {} SR {:.3}  SPL {:.3}  NE {:.2} m",
+            v.iteration, cfg.val_split, v.sr, v.spl, v.ne
+        );
+    }
+    println!(
+        "best: iteration {} (SR + SPL {:.3}); wrote {}",
+        report.best.iteration,
+        report.best.score(),
+        display(&out)
+    );
+    Ok(())
 }
