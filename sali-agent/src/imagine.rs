@@ -14,6 +14,7 @@ use std::time::Instant;
 
 use candle_core::{D, Device, Tensor};
 use nalgebra::Point3;
+use rayon::prelude::*;
 use sali_env::{Frame, NUM_VIEWS, ObservationSource, ViewConfig, view_angles, views_from_panorama};
 use sali_graph::{HybridMemory, ImaginedNodeSpec, NodeKind, NodeRef, PanoramaHandle};
 use sali_imagine::{ImaginationTree, ImaginedNode, ImaginedPano};
@@ -79,7 +80,14 @@ pub struct EncodedNode {
 /// The tree's output for one history, encoded.
 pub type EncodedTree = Arc<Vec<EncodedNode>>;
 
-/// Trees already imagined, by scan and history viewpoints (oldest first), with counters.
+/// A tree to imagine: its cache key and, per neighbour position, the observation's candidate index.
+#[derive(Debug, Clone)]
+struct TreeRequest {
+    key: (String, Vec<String>),
+    neighbours: Vec<usize>,
+}
+
+/// Trees already imagined, by scan, history viewpoints (oldest first) and the neighbours imagined, with counters.
 #[derive(Debug, Default)]
 pub struct ImaginationCache {
     trees: Mutex<HashMap<(String, Vec<String>), EncodedTree>>,
@@ -225,36 +233,53 @@ impl<'a> TreeImagination<'a> {
         Ok(())
     }
 
-    /// The encoded tree of sample `i`'s history: from the cache, or imagined now.
-    fn tree_of(&self, i: usize, obs: &StepObservation) -> Result<EncodedTree> {
-        let key = (obs.scan.clone(), self.history[i].iter().map(|(v, _)| v.clone()).collect::<Vec<_>>());
-        if let Some(t) = self.cache().get(&key) {
-            self.cache().count(|s| s.cache_hits += 1);
-            return Ok(t);
+    /// What sample `i` imagines at this step: the cache key (scan, history viewpoints, the unvisited candidates
+    /// imagined at) and the candidate index of each neighbour position. Visited neighbours are skipped: their real
+    /// panorama wins over any imagined one (the memory would drop it).
+    fn request(&self, i: usize, obs: &StepObservation, memory: &HybridMemory) -> Result<TreeRequest> {
+        let mut neighbours = Vec::new();
+        let mut ids = Vec::new();
+        for (j, c) in obs.observation.candidates.iter().enumerate() {
+            let node = memory.graph().node(&c.viewpoint_id)?;
+            if memory.kind(NodeRef::Real(node))? == NodeKind::Navigable {
+                neighbours.push(j);
+                ids.push(c.viewpoint_id.clone());
+            }
         }
+        let mut key_vps: Vec<String> = self.history[i].iter().map(|(v, _)| v.clone()).collect();
+        key_vps.push(String::new()); // separates the history from the neighbours
+        key_vps.extend(ids);
+        Ok(TreeRequest { key: (obs.scan.clone(), key_vps), neighbours })
+    }
+
+    /// Imagine and encode one request (a cache miss).
+    fn imagine_request(
+        &self,
+        i: usize,
+        obs: &StepObservation,
+        req: &TreeRequest,
+    ) -> Result<(Vec<EncodedNode>, f64, f64)> {
         let start = Instant::now();
         let frames: Vec<PanoFrame> = self.history[i].iter().map(|(_, f)| (**f).clone()).collect();
-        let neighbours: Vec<Point3<f64>> = obs
-            .observation
-            .candidates
+        let positions: Vec<Point3<f64>> = req
+            .neighbours
             .iter()
-            .map(|c| Point3::new(c.position_in_world[0], c.position_in_world[1], c.position_in_world[2]))
+            .map(|&j| {
+                let p = obs.observation.candidates[j].position_in_world;
+                Point3::new(p[0], p[1], p[2])
+            })
             .collect();
-        let nodes = self.parts.tree.imagine(&frames, &neighbours).map_err(|e| {
+        let nodes = self.parts.tree.imagine(&frames, &positions).map_err(|e| {
             AgentError::Config(format!("imagination at {}/{}: {e}", obs.scan, obs.observation.viewpoint))
         })?;
         let tree_seconds = start.elapsed().as_secs_f64();
         let start = Instant::now();
-        let encoded = Arc::new(self.encode(&nodes)?);
-        let encode_seconds = start.elapsed().as_secs_f64();
-        self.cache().count(|s| {
-            s.trees += 1;
-            s.panoramas += nodes.len();
-            s.tree_seconds += tree_seconds;
-            s.encode_seconds += encode_seconds;
-        });
-        self.cache().insert(key, encoded.clone());
-        Ok(encoded)
+        let mut encoded = self.encode(&nodes)?;
+        // The tree numbers neighbours within the request; the memory wants the observation's candidate index.
+        for n in &mut encoded {
+            n.neighbour = n.neighbour.map(|k| req.neighbours[k]);
+        }
+        Ok((encoded, tree_seconds, start.elapsed().as_secs_f64()))
     }
 
     /// The 36 views of every imagined panorama through the view encoder.
@@ -397,14 +422,43 @@ impl Imagination for TreeImagination<'_> {
                 memories.len()
             )));
         }
-        let mut trees = Vec::new();
+        // Cache hits now; misses imagined in parallel across the batch (each tree is sequential inside).
+        let mut trees: Vec<(usize, Option<EncodedTree>, TreeRequest)> = Vec::new();
         for (i, obs) in observations.iter().enumerate() {
             if ended[i] {
                 continue;
             }
             self.observe(i, obs)?;
-            trees.push((i, self.tree_of(i, obs)?));
+            let req = self.request(i, obs, &memories[i])?;
+            let hit = self.cache().get(&req.key);
+            if hit.is_some() {
+                self.cache().count(|s| s.cache_hits += 1);
+            }
+            trees.push((i, hit, req));
         }
+        let this = &*self;
+        let imagined: Vec<Result<(usize, Vec<EncodedNode>, f64, f64)>> = trees
+            .par_iter()
+            .filter(|(_, hit, _)| hit.is_none())
+            .map(|(i, _, req)| this.imagine_request(*i, &observations[*i], req).map(|(n, a, b)| (*i, n, a, b)))
+            .collect();
+        for r in imagined {
+            let (i, nodes, tree_seconds, encode_seconds) = r?;
+            let slot = trees
+                .iter_mut()
+                .find(|(k, hit, _)| *k == i && hit.is_none())
+                .ok_or_else(|| AgentError::Config(format!("imagination: no request for sample {i}")))?;
+            let tree = Arc::new(nodes);
+            self.cache().count(|s| {
+                s.trees += 1;
+                s.panoramas += tree.len();
+                s.tree_seconds += tree_seconds;
+                s.encode_seconds += encode_seconds;
+            });
+            self.cache().insert(slot.2.key.clone(), tree.clone());
+            slot.1 = Some(tree);
+        }
+        let trees: Vec<(usize, EncodedTree)> = trees.into_iter().filter_map(|(i, t, _)| t.map(|t| (i, t))).collect();
         let start = Instant::now();
         let features = self.node_features(&trees, observations)?;
         for ((i, tree), feats) in trees.iter().zip(features) {

@@ -265,6 +265,13 @@ impl Annotations {
         }
     }
 
+    /// Only the instructions `keep` accepts are expected and scored (e.g. the episodes an agent ran when it ran a
+    /// subset of a split); ground truth stays readable for every id.
+    pub fn retain_ids(&mut self, keep: impl Fn(&str) -> bool) {
+        self.official.retain(|id| keep(id));
+        self.duet.retain(|id| keep(id));
+    }
+
     /// Load one or more `R2R_<split>.json` files.
     pub fn load_r2r(paths: &[&Path]) -> Result<Self> {
         let files = paths.iter().map(|path| read_file(path)).collect::<Result<Vec<_>>>()?;
@@ -380,4 +387,23 @@ fn check_paths(path: &Path, episodes: impl Iterator<Item = (String, usize)>) -> 
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn retained_ids_are_the_only_ones_expected() {
+        let json = br#"[{"scan": "s", "path_id": 7, "path": ["a", "b"], "heading": 0.0, "distance": 1.0,
+                          "instructions": ["go", "walk", "move"]},
+                         {"scan": "s", "path_id": 8, "path": ["b", "a"], "heading": 0.0, "distance": 1.0,
+                          "instructions": ["back", "return", "again"]}]"#;
+        let mut ann = Annotations::r2r_from_json_bytes(Path::new("<test>"), json).expect("annotations");
+        assert_eq!(ann.official_ids().len(), 6);
+        ann.retain_ids(|id| id.starts_with("8_") && id != "8_2");
+        assert_eq!(ann.official_ids(), ["8_0", "8_1"]);
+        assert_eq!(ann.duet_ids(), ["8_0", "8_1"]);
+        assert!(ann.get("7_0").is_some(), "ground truth stays readable");
+    }
 }

@@ -69,7 +69,7 @@ pub struct SaliFinetuneConfig {
     pub betas: (f64, f64),
     pub eps: f64,
     pub weight_decay: f64,
-    /// Train on the episodes of the first this many training paths (in file order); 0 = all.
+    /// Train on the episodes of this many training paths, spread evenly over the split; 0 = all.
     pub train_paths: usize,
     pub eval_every: usize,
     /// Stop after this many seconds of training (at an iteration boundary, validating first).
@@ -80,7 +80,8 @@ pub struct SaliFinetuneConfig {
 }
 
 impl SaliFinetuneConfig {
-    /// Sized for this CPU: batch 8, teacher-forced over 40 training paths, lr 1e-4 (the reality-only run's).
+    /// Sized for this CPU: batch 8, teacher-forced over 40 training paths spread over the houses, lr 1e-4 (the
+    /// reality-only run's).
     pub fn small(task: sali_agent::TaskKind, model: Config) -> Self {
         Self {
             task,
@@ -166,18 +167,21 @@ pub struct SaliFinetuneReport {
     pub best_weights: HashMap<String, Tensor>,
 }
 
-/// The training episodes of the first `paths` path ids (all when 0).
+/// The training episodes of `paths` path ids spread evenly over the split's paths in file order, so every house
+/// contributes (all when 0).
 fn path_subset(episodes: Vec<Episode>, paths: usize) -> Vec<Episode> {
-    if paths == 0 {
-        return episodes;
-    }
     let path_of = |e: &Episode| e.instr_id.split('_').next().unwrap_or_default().to_owned();
-    let mut keep = BTreeSet::new();
+    let mut ids: Vec<String> = Vec::new();
     for e in &episodes {
-        if keep.len() < paths {
-            keep.insert(path_of(e));
+        let p = path_of(e);
+        if ids.last() != Some(&p) && !ids.contains(&p) {
+            ids.push(p);
         }
     }
+    if paths == 0 || paths >= ids.len() {
+        return episodes;
+    }
+    let keep: BTreeSet<&String> = (0..paths).map(|k| &ids[k * ids.len() / paths]).collect();
     episodes.into_iter().filter(|e| keep.contains(&path_of(e))).collect()
 }
 

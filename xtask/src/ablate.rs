@@ -202,7 +202,9 @@ pub fn run(args: &AblateArgs) -> anyhow::Result<()> {
     if let Some(n) = args.episodes {
         episodes.truncate(n);
     }
-    let (annotations, visibility) = scoring_inputs(&world, task, &args.split)?;
+    let (mut annotations, visibility) = scoring_inputs(&world, task, &args.split)?;
+    let ran: std::collections::HashSet<String> = episodes.iter().map(|e| e.instr_id.clone()).collect();
+    annotations.retain_ids(|id| ran.contains(id));
     let default_settings = base.settings(Memory::Hybrid)?;
     let kit = load_kit(&root, &base, &default_settings, &ctx.data, args.seed)?;
     // One cache per distinct tree (M, cap, models); the label of the settings without γ and memory names it.

@@ -251,13 +251,16 @@ fn score(
 
     // Score the file as written, as `sali-eval` on its own would.
     let ann_path = sali_agent::scoring_annotation_path(a.world, a.task, a.split);
-    let (ann, vis) = match a.task {
+    let (mut ann, vis) = match a.task {
         TaskKind::R2r => (Annotations::load_r2r(&[&ann_path])?, None),
         TaskKind::Reverie => (
             Annotations::load_reverie(&[&ann_path])?,
             Some(ObjectVisibility::load(&a.world.join("reverie/BBoxes.json"))?),
         ),
     };
+    // A run of the split's first N episodes is scored on those.
+    let ran: std::collections::HashSet<&str> = results.iter().map(|r| r.instr_id.as_str()).collect();
+    ann.retain_ids(|id| ran.contains(id));
     let sub = Submission::load(&sub_path, SubmissionFormat::Auto)?;
     let config = EvalConfig { protocol: Protocol::Official, allow_jumps: false };
     let report = Evaluator::new(connectivity, &ann, vis.as_ref()).evaluate(&sub, &config)?;

@@ -71,7 +71,7 @@ pub struct SaliArgs {
     /// per training path).
     #[arg(long, default_value_t = 0.0)]
     pub sample_weight: f64,
-    /// Train on the episodes of the first this many training paths (0 = all).
+    /// Train on the episodes of this many training paths spread evenly over the split (0 = all).
     #[arg(long, default_value_t = 40)]
     pub train_paths: usize,
     /// Seed of minibatch order, sampling, dropout and imagination's noise.
