@@ -28,8 +28,9 @@ const FONT_PATHS: [&str; 3] = [
     "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
 ];
 
-/// Registers the first font found as plotters' "sans-serif", once; whether one was.
-fn font_available() -> bool {
+/// Registers the first font found as plotters' "sans-serif", once; whether one was (without one, pictures are
+/// drawn unlabelled).
+pub fn font_available() -> bool {
     static FOUND: OnceLock<bool> = OnceLock::new();
     *FOUND.get_or_init(|| {
         FONT_PATHS.iter().any(|p| {

@@ -22,8 +22,8 @@ use sali_imagine::quality::{
     Region, depth_mae, fill_holes_nearest, mean_iou, pearson, psnr, semantic_accuracy, waypoint_scores,
 };
 use sali_imagine::{
-    ANGLE_BINS, DIST_BINS, ImaginationTree, ImagineError, ImaginedPano, NmsConfig, RoomRefinement, TreeConfig,
-    Waypoint, WaypointModel, WaypointSource, heatmap_to_waypoints, nms, rgbd_tensor, softmax_flat,
+    ANGLE_BINS, DIST_BINS, ImaginationTree, ImagineError, ImaginedNode, ImaginedPano, NmsConfig, RoomRefinement,
+    TreeConfig, Waypoint, WaypointModel, WaypointSource, heatmap_to_waypoints, nms, rgbd_tensor, softmax_flat,
 };
 use sali_projector::{Channel, FrameKind, History, PanoFrame, PanoPose, PanoSize, Splatter, Threads};
 use serde::Serialize;
@@ -412,32 +412,88 @@ fn evaluate_sample(
         ];
         hole_fraction[s] = holes.iter().filter(|&&v| v).count() as f64 / holes.len() as f64;
         if keep {
-            let logits: Vec<f32> = weights
-                .waypoint
-                .forward(&rgbd_tensor(&with_room[s].panorama, &Device::Cpu)?)?
-                .flatten_all()?
-                .to_vec1()?;
-            let heatmap = softmax_flat(&logits)?;
-            let heatmap_nms = nms(&heatmap, &cfg.nms)?;
-            let waypoints = heatmap_to_waypoints(&logits, &cfg.nms)?;
-            examples.push(QualityExample {
+            let meta = ExampleMeta {
                 sample: index,
                 scan: path.scan.clone(),
                 path_id: path.path_id,
                 viewpoints: [ids[1].clone(), ids[2 + s].clone()],
                 step: s + 1,
-                imagined,
-                real: truth,
+            };
+            examples.push(quality_example(
+                &weights.waypoint,
+                &cfg.nms,
+                meta,
+                &with_room[s].panorama,
+                truth,
                 projection,
                 holes,
-                metrics: scores[s][0],
-                heatmap,
-                heatmap_nms,
-                waypoints,
-            });
+                scores[s][0],
+            )?);
         }
     }
     Ok(SampleScores { scores, hole_fraction, examples })
+}
+
+/// Where an example comes from (for its caption).
+#[derive(Debug, Clone)]
+pub struct ExampleMeta {
+    pub sample: usize,
+    pub scan: String,
+    pub path_id: u64,
+    pub viewpoints: [String; 2],
+    pub step: usize,
+}
+
+/// One picture's worth of an imagined panorama: it against the truth and the projection baseline, with the
+/// waypoint model's heatmap over it.
+#[allow(clippy::too_many_arguments)]
+fn quality_example(
+    waypoint: &WaypointModel,
+    nms_cfg: &NmsConfig,
+    meta: ExampleMeta,
+    imagined: &ImaginedPano,
+    truth: Panorama,
+    projection: Panorama,
+    holes: Vec<bool>,
+    metrics: ImageMetrics,
+) -> Result<QualityExample> {
+    let logits: Vec<f32> = waypoint.forward(&rgbd_tensor(imagined, &Device::Cpu)?)?.flatten_all()?.to_vec1()?;
+    let heatmap = softmax_flat(&logits)?;
+    let heatmap_nms = nms(&heatmap, nms_cfg)?;
+    let waypoints = heatmap_to_waypoints(&logits, nms_cfg)?;
+    Ok(QualityExample {
+        sample: meta.sample,
+        scan: meta.scan,
+        path_id: meta.path_id,
+        viewpoints: meta.viewpoints,
+        step: meta.step,
+        imagined: Panorama::of_imagined(imagined),
+        real: truth,
+        projection,
+        holes,
+        metrics,
+        heatmap,
+        heatmap_nms,
+        waypoints,
+    })
+}
+
+/// An example for a panorama imagined elsewhere (the agent's own tree): scored against the real panorama at its
+/// position, with the projection baseline of `real_history` (real frames with RGB, at the models' size).
+pub fn example_for(
+    waypoint: &WaypointModel,
+    nms_cfg: &NmsConfig,
+    meta: ExampleMeta,
+    real_history: &[PanoFrame],
+    imagined: &ImaginedNode,
+    truth: &Frame,
+) -> Result<QualityExample> {
+    let size = PanoSize::new(imagined.panorama.height)?;
+    let real: Vec<Arc<PanoFrame>> = real_history.iter().cloned().map(Arc::new).collect();
+    let (projection, holes) = real_guidance(&real, imagined.position, size)?;
+    let truth = Panorama::of_frame(truth);
+    let metrics = score(&Panorama::of_imagined(&imagined.panorama), &truth, &holes)?;
+    quality_example(waypoint, nms_cfg, meta, &imagined.panorama, truth, projection, holes, metrics)
 }
 
 /// The waypoint model on `n` viewpoints of the split's houses (evenly spaced over them from a seeded offset)

@@ -47,7 +47,7 @@ mod view_data;
 mod view_training;
 
 pub use checkpoint::{Manifest, Provenance, load_manifest, save_tensors};
-pub use curves::{CURVES_FILE, Curves, LogKeys, Series, read_log_curves, write_curves};
+pub use curves::{CURVES_FILE, Curves, LogKeys, Series, font_available, read_log_curves, write_curves};
 pub use error::{Result, TrainError};
 pub use features::{FeatureConfig, FeatureStats, extract_features, read_bboxes};
 pub use imagine_data::{
@@ -55,8 +55,8 @@ pub use imagine_data::{
     WaypointDataConfig, WaypointSample, pano_frame, rgbd_planar, splat_history, splat_history_rgb, target_structure,
 };
 pub use imagine_quality::{
-    ImageMetrics, PSNR_CAP_DB, Panorama, QualityConfig, QualityExample, QualityReport, WaypointMetrics, WaypointReport,
-    imagine_quality, mean_neighbour_distance, score,
+    ExampleMeta, ImageMetrics, PSNR_CAP_DB, Panorama, QualityConfig, QualityExample, QualityReport, WaypointMetrics,
+    WaypointReport, example_for, imagine_quality, mean_neighbour_distance, score,
 };
 pub use imagine_training::{
     ImagineReport, ImagineStep, InpaintTrainConfig, RoomTrainConfig, Schedule, WaypointTrainConfig, train_inpaint,

@@ -228,7 +228,8 @@ pub fn run(args: &AblateArgs) -> anyhow::Result<()> {
         let before = cache.stats().trees;
         let imagination = tree.as_ref().map(|t| RunImagination { kit: &kit, tree: t, cache });
         let label = format!("{} ({})", row.name, settings.label());
-        let (results, seconds) = run_episodes(&ctx, &connectivity, &policy, &settings, imagination, &episodes, &label)?;
+        let (results, seconds) =
+            run_episodes(&ctx, &connectivity, &policy, &settings, imagination, &episodes, &label, None)?;
         let imagined_trees = cache.stats().trees - before;
         let dir = out.join(row.name);
         std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;

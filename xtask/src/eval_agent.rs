@@ -74,6 +74,9 @@ pub fn run(a: &AgentRun<'_>) -> anyhow::Result<()> {
     score(a, &results, &connectivity, &label)
 }
 
+/// Runs of at most this many episodes keep every step's memory snapshot (for the memory map).
+const PICTURE_RUN_EPISODES: usize = 100;
+
 /// What every run on one world shares: graphs, features, tokenizer, panoramas and the policy's config.
 pub struct EvalContext {
     pub data: Arc<WorldData>,
@@ -164,6 +167,7 @@ pub fn run_episodes(
     imagination: Option<RunImagination<'_>>,
     episodes: &[sali_agent::Episode],
     label: &str,
+    snapshots: Option<sali_graph::ExportConfig>,
 ) -> anyhow::Result<(Vec<sali_agent::EpisodeResult>, f64)> {
     if settings.memory != sali_agent::MemoryMode::Reality && imagination.is_none() {
         bail!("memory `{}` without the imagination models", settings.memory.name());
@@ -181,7 +185,7 @@ pub fn run_episodes(
         connectivity,
         source: Some(ctx.source.clone()),
         imagination: imagination.map(|i| i.kit.parts(i.tree, Some(i.cache))),
-        config: AgentConfig { memory_mode: settings.memory, memory, ..AgentConfig::default() },
+        config: AgentConfig { memory_mode: settings.memory, memory, snapshots, ..AgentConfig::default() },
     };
     let bar = if std::io::stderr().is_terminal() {
         indicatif::ProgressBar::new(episodes.len() as u64)
@@ -214,7 +218,23 @@ fn run_agent(
     let cache = sali_agent::ImaginationCache::new();
     let imagination = kit.as_ref().map(|k| RunImagination { kit: k, tree: &k.tree, cache: &cache });
     let label = format!("{} {}", a.task.name(), a.split);
-    let (results, seconds) = run_episodes(&ctx, connectivity, &policy, &a.imagination, imagination, episodes, &label)?;
+    // Memory snapshots feed the pictures; only a short run keeps them all.
+    let snapshots = (episodes.len() <= PICTURE_RUN_EPISODES).then_some(sali_graph::ExportConfig::default());
+    let (results, seconds) =
+        run_episodes(&ctx, connectivity, &policy, &a.imagination, imagination, episodes, &label, snapshots)?;
+    if !a.json {
+        let pictures = crate::eval_pictures::write(&crate::eval_pictures::PictureInputs {
+            out: a.out,
+            world: a.world,
+            data: &ctx.data,
+            results: &results,
+            source: ctx.source.as_ref(),
+            imagination: kit.as_ref().map(|k| (k, &k.tree)),
+        })?;
+        if !pictures.is_empty() {
+            eprintln!("pictures: {}", pictures.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "));
+        }
+    }
     let stats = cache.stats();
     if a.memory != Memory::Reality {
         eprintln!(

@@ -386,7 +386,7 @@ fn fmt_metric(v: Option<f64>, digits: usize) -> String {
 
 /// One example's picture: imagined | real for RGB, semantics and depth, then the waypoints over the imagined RGB |
 /// the projection baseline (holes darkened), then the unrolled heatmap; labels and metrics written on it.
-fn picture(e: &QualityExample) -> RgbImage {
+pub(crate) fn picture(e: &QualityExample) -> RgbImage {
     let (h, w) = (e.imagined.height as u32, 2 * e.imagined.height as u32);
     let scale = (512 / w).max(1);
     let (pw, ph) = (w * scale, h * scale);

@@ -8,6 +8,7 @@ mod check_parity;
 mod convert_duet;
 mod eval;
 mod eval_agent;
+mod eval_pictures;
 mod features;
 mod fuzz;
 mod gen_vocab;
