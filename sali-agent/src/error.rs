@@ -106,6 +106,9 @@ pub enum AgentError {
     /// From the simulator or the world.
     #[error(transparent)]
     Env(#[from] EnvError),
+    /// A DUET HDF5 feature file.
+    #[error(transparent)]
+    Hdf5(#[from] crate::hdf5_features::Hdf5FeatureError),
     /// From the memory.
     #[error(transparent)]
     Graph(#[from] GraphError),

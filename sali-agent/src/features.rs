@@ -218,10 +218,10 @@ impl SemanticHistogramFeatures {
 
 /// Features computed (or decoded) once per (scan, viewpoint) and shared.
 #[derive(Debug, Default)]
-struct Cache(Mutex<HashMap<(String, String), Arc<ViewpointFeatures>>>);
+pub(crate) struct Cache(Mutex<HashMap<(String, String), Arc<ViewpointFeatures>>>);
 
 impl Cache {
-    fn get_or(
+    pub(crate) fn get_or(
         &self,
         scan: &str,
         viewpoint: &str,
@@ -240,7 +240,7 @@ impl Cache {
 }
 
 /// DUET's `obj_box_fts` of a `w × h` box in the 640 × 480 view.
-fn box_fts(w: f32, h: f32) -> [f32; 3] {
+pub(crate) fn box_fts(w: f32, h: f32) -> [f32; 3] {
     [h / 480.0, w / 640.0, (h * w) / (480.0 * 640.0)]
 }
 

@@ -36,9 +36,12 @@
 
 mod agent;
 mod controls;
+mod duet_real;
 mod episodes;
 mod error;
 mod features;
+mod hdf5_features;
+mod mattersim_world;
 mod navigator;
 pub mod replay;
 mod rollout;
@@ -47,6 +50,10 @@ mod world;
 
 pub use agent::{Agent, AgentConfig, EpisodeResult, ImaginationConfig, submission, submission_json};
 pub use controls::{RandomWalkConfig, random_walk, shuffle_instructions};
+pub use duet_real::{
+    DUET_MAX_INSTR_LEN, DuetRun, DuetRunConfig, EncodedEpisode, EncodedNavigator, duet_submission_json,
+    load_duet_model, load_encoded_episodes, run_duet,
+};
 pub use episodes::{
     Episode, TaskKind, annotation_path, load_episodes, r2r_episodes, reverie_episodes, scoring_annotation_path,
 };
@@ -55,6 +62,8 @@ pub use features::{
     FeatureSource, FileFeatures, HISTOGRAM_RAW_DIM, HistogramConfig, ObjectFeature, SemanticHistogramFeatures,
     ViewpointFeatures,
 };
+pub use hdf5_features::{Hdf5FeatureConfig, Hdf5FeatureError, Hdf5Features};
+pub use mattersim_world::{CandidateBuffer, MatterSimScans, MatterSimWorld, ObservedStep};
 pub use navigator::{ModelNavigator, encode_instructions, host_f32, navigation_inputs, panorama_inputs};
 pub use rollout::{
     ActionRule, CandidateView, ChoiceContext, Decision, EndReason, EndRule, EpisodeRecord, EpisodeWorld, Imagination,

@@ -48,6 +48,14 @@ pub enum EnvError {
         /// The viewpoint id.
         viewpoint: String,
     },
+    /// A connectivity file MatterSim's rule cannot read (rows of the wrong length, a repeated id).
+    #[error("scan {scan}: {message}")]
+    InvalidScanGraph {
+        /// The scan id.
+        scan: String,
+        /// What is wrong.
+        message: String,
+    },
     /// A step to a viewpoint that is not adjacent to the current one.
     #[error("scan {scan}: viewpoint {to} is not adjacent to {from}")]
     NotAdjacent {

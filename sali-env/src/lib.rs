@@ -33,6 +33,7 @@ mod floorplan;
 mod furnish;
 mod house;
 pub mod language;
+mod mattersim;
 mod navgraph;
 mod observe;
 pub mod plan_stats;
@@ -51,6 +52,10 @@ pub use episodes::{
 pub use error::{EnvError, Result, write_atomically};
 pub use house::{Door, House, HouseConfig, Object, Rect, Room, Shape, Wall, WallAxis, object_names};
 pub use language::{InstructionWriter, Style};
+pub use mattersim::{
+    CachedDuetCandidate, DuetCandidate, ELEVATION_INCREMENT, HEADING_INCREMENT, MatterSimCamera, MatterSimScan,
+    MatterSimState, NavigableLocation,
+};
 pub use navgraph::{GraphConfig, NavGraph, Viewpoint};
 pub use observe::{
     DEPTH_UNITS_PER_METRE, DiskSource, ObservationSource, RenderSource, panorama_from_png_bytes, panorama_pixel,

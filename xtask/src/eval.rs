@@ -39,8 +39,9 @@ pub struct EvalArgs {
     #[arg(long, requires = "world")]
     pub weights: Option<PathBuf>,
     /// View (and REVERIE object) features of the world, written by `cargo xtask features` (with --world; default:
-    /// the oracle-style semantic-histogram baseline, computed from the world's renderer).
-    #[arg(long, requires = "world")]
+    /// the oracle-style semantic-histogram baseline, computed from the world's renderer); with --connectivity,
+    /// DUET's HDF5 view features.
+    #[arg(long)]
     pub features: Option<PathBuf>,
     /// Print sali-eval's JSON object instead of the tables (with --world).
     #[arg(long, requires = "world")]
@@ -52,6 +53,9 @@ pub struct EvalArgs {
     /// Seed of the control's draws.
     #[arg(long, default_value_t = 0, requires = "world")]
     pub seed: u64,
+    /// A DUET checkpoint on real scans (`--connectivity`, `crate::eval_real`).
+    #[command(flatten)]
+    pub real: crate::eval_real::RealArgs,
 }
 
 /// `--task`.
@@ -65,6 +69,10 @@ pub enum Task {
 
 pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     let root = crate::project_root();
+    if args.real.connectivity.is_some() {
+        let features = args.features.as_deref();
+        return crate::eval_real::run(&args.real, features, &root, &root.join(&args.out), args.json);
+    }
     if let Some(world) = &args.world {
         let task = match args.task {
             Task::R2r => sali_agent::TaskKind::R2r,

@@ -7,6 +7,7 @@ mod check_parity;
 mod convert_duet;
 mod eval;
 mod eval_agent;
+mod eval_real;
 mod features;
 mod fuzz;
 mod gen_vocab;
