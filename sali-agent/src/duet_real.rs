@@ -105,6 +105,12 @@ pub fn load_encoded_episodes(path: &Path, task: TaskKind) -> Result<Vec<EncodedE
     Ok(out)
 }
 
+/// DUET's data order: its env runs `random.seed(seed); random.shuffle(data)` (seed 0 by default) on the
+/// `construct_instrs` list, and its results and submission follow that order.
+pub fn duet_env_order(episodes: &mut [EncodedEpisode], seed: u32) {
+    crate::python_random::PythonRandom::new(seed).shuffle(episodes);
+}
+
 /// `GlocalTextPathNavCMT` over pre-encoded instructions (DUET's `_language_variable`: ids padded with 0, mask =
 /// the real tokens) and a [`FeatureSource`].
 #[derive(Debug)]

@@ -43,6 +43,7 @@ mod features;
 mod hdf5_features;
 mod mattersim_world;
 mod navigator;
+mod python_random;
 pub mod replay;
 mod rollout;
 mod rules;
@@ -51,7 +52,7 @@ mod world;
 pub use agent::{Agent, AgentConfig, EpisodeResult, ImaginationConfig, submission, submission_json};
 pub use controls::{RandomWalkConfig, random_walk, shuffle_instructions};
 pub use duet_real::{
-    DUET_MAX_INSTR_LEN, DuetRun, DuetRunConfig, EncodedEpisode, EncodedNavigator, duet_submission_json,
+    DUET_MAX_INSTR_LEN, DuetRun, DuetRunConfig, EncodedEpisode, EncodedNavigator, duet_env_order, duet_submission_json,
     load_duet_model, load_encoded_episodes, run_duet,
 };
 pub use episodes::{
@@ -65,6 +66,7 @@ pub use features::{
 pub use hdf5_features::{Hdf5FeatureConfig, Hdf5FeatureError, Hdf5Features};
 pub use mattersim_world::{CandidateBuffer, MatterSimScans, MatterSimWorld, ObservedStep};
 pub use navigator::{ModelNavigator, encode_instructions, host_f32, navigation_inputs, panorama_inputs};
+pub use python_random::PythonRandom;
 pub use rollout::{
     ActionRule, CandidateView, ChoiceContext, Decision, EndReason, EndRule, EpisodeRecord, EpisodeWorld, Imagination,
     NavigationStep, Navigator, PanoramaStep, RealityOnly, RolloutConfig, StepObservation, StepRecord, argmax,

@@ -7,8 +7,8 @@ use std::collections::HashMap;
 use std::path::PathBuf;
 
 use sali_agent::{
-    DuetRun, DuetRunConfig, EncodedEpisode, Hdf5FeatureConfig, Hdf5Features, MatterSimScans, TaskKind, load_duet_model,
-    load_encoded_episodes, run_duet,
+    DuetRun, DuetRunConfig, EncodedEpisode, Hdf5FeatureConfig, Hdf5Features, MatterSimScans, TaskKind, duet_env_order,
+    duet_submission_json, load_duet_model, load_encoded_episodes, run_duet,
 };
 use serde_json::Value;
 
@@ -45,7 +45,7 @@ const NEAR_TIE: f64 = 1e-4;
 
 /// Runs the task with episodes in `order` (instr ids; repeats allowed, as DUET's padded last batch) and returns
 /// the run and the index of each id's first occurrence.
-fn run(task: TaskKind, inp: &Inputs, order: Option<Vec<String>>) -> (DuetRun, HashMap<String, usize>) {
+fn run(task: TaskKind, inp: &Inputs, order: Vec<String>) -> (DuetRun, HashMap<String, usize>) {
     let model = load_duet_model(&inp.checkpoint, Some(&inp.config)).expect("model");
     let cfg = model.config().clone();
     let (ann, objects) = match task {
@@ -64,10 +64,7 @@ fn run(task: TaskKind, inp: &Inputs, order: Option<Vec<String>>) -> (DuetRun, Ha
     .expect("features");
     let all = load_encoded_episodes(&inp.dir.join(ann), task).expect("episodes");
     let by_id: HashMap<&str, &EncodedEpisode> = all.iter().map(|e| (e.episode.instr_id.as_str(), e)).collect();
-    let episodes: Vec<EncodedEpisode> = match order {
-        Some(ids) => ids.iter().map(|id| (*by_id.get(id.as_str()).expect("id")).clone()).collect(),
-        None => all.clone(),
-    };
+    let episodes: Vec<EncodedEpisode> = order.iter().map(|id| (*by_id.get(id.as_str()).expect("id")).clone()).collect();
     let scans: Vec<String> = episodes.iter().map(|e| e.episode.scan.clone()).collect();
     let scans = MatterSimScans::load(&inp.connectivity, &scans).expect("scans");
     let out = run_duet(&model, &features, &scans, &episodes, DuetRunConfig::default(), &mut |_| {}).expect("run");
@@ -174,25 +171,67 @@ fn r2r_walks_like_duet() {
     let Some(inp) = inputs(TaskKind::R2r) else { return };
     let steps = load(inp.dir.join("r2r_steps.json"));
     // DUET's own batches (the padded last one included), so its candidate buffer fills in the same order.
-    let (out, first) = run(TaskKind::R2r, &inp, Some(duet_order(&steps)));
+    let (out, first) = run(TaskKind::R2r, &inp, duet_order(&steps));
     let (same, lenient) = compare(TaskKind::R2r, &out, &first, &steps, true);
     eprintln!("R2R: {same} of 42 trajectories identical to DUET's, {lenient} differ after a flagged near tie");
     assert_eq!(same + lenient, 42);
     assert!(same >= 40, "{same} identical trajectories of 42");
-    // Annotation order, as `cargo xtask eval` runs it: the same decisions (buffer history only moves bits).
-    let (out, first) = run(TaskKind::R2r, &inp, None);
+    // Annotation order: the same decisions (the buffer's history only moves bits).
+    let (out, first) = run(TaskKind::R2r, &inp, annotation_order(TaskKind::R2r, &inp));
     assert_eq!(compare(TaskKind::R2r, &out, &first, &steps, false), (same, lenient));
+    same_submission(TaskKind::R2r, &inp, &steps, "r2r_submit_val_unseen.json");
+}
+
+fn annotation_order(task: TaskKind, inp: &Inputs) -> Vec<String> {
+    let file = match task {
+        TaskKind::R2r => "R2R_val_unseen_enc.json",
+        TaskKind::Reverie => "REVERIE_val_unseen_enc.json",
+    };
+    load_encoded_episodes(&inp.dir.join(file), task)
+        .expect("episodes")
+        .into_iter()
+        .map(|e| e.episode.instr_id)
+        .collect()
+}
+
+/// As `cargo xtask eval` runs it (DUET's env order, batches of 8, no padding): DUET's order and DUET's bytes.
+fn same_submission(task: TaskKind, inp: &Inputs, steps: &Value, file: &str) {
+    let mut order = annotation_order(task, inp);
+    let mut encoded: Vec<EncodedEpisode> = order
+        .iter()
+        .map(|id| EncodedEpisode {
+            episode: sali_agent::Episode {
+                instr_id: id.clone(),
+                scan: String::new(),
+                start: String::new(),
+                heading: 0.0,
+                instruction: String::new(),
+                path: Vec::new(),
+                obj_id: None,
+            },
+            encoding: Vec::new(),
+        })
+        .collect();
+    duet_env_order(&mut encoded, 0);
+    order = encoded.into_iter().map(|e| e.episode.instr_id).collect();
+    let env: Vec<String> = serde_json::from_value(steps["meta"]["env_data_order"].clone()).expect("order");
+    assert_eq!(order, env, "Python's random.seed(0); random.shuffle");
+    let (out, _) = run(task, inp, order);
+    let ours = duet_submission_json(&out.results, task).expect("json");
+    let theirs = std::fs::read_to_string(inp.dir.join(file)).expect("submission");
+    assert!(ours == theirs, "{file}: the submission differs from DUET's bytes");
 }
 
 #[test]
 fn reverie_walks_and_grounds_like_duet() {
     let Some(inp) = inputs(TaskKind::Reverie) else { return };
     let steps = load(inp.dir.join("reverie_steps.json"));
-    let (out, first) = run(TaskKind::Reverie, &inp, Some(duet_order(&steps)));
+    let (out, first) = run(TaskKind::Reverie, &inp, duet_order(&steps));
     let (same, lenient) = compare(TaskKind::Reverie, &out, &first, &steps, true);
     eprintln!(
         "REVERIE: {same} of 20 trajectories and predObjIds identical to DUET's, {lenient} differ after a near tie"
     );
     assert_eq!(same + lenient, 20);
     assert!(same >= 19, "{same} identical trajectories of 20");
+    same_submission(TaskKind::Reverie, &inp, &steps, "reverie_submit_val_unseen_dynamic.json");
 }

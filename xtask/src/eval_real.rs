@@ -9,8 +9,8 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use sali_agent::{
-    DuetRunConfig, Hdf5FeatureConfig, Hdf5Features, MatterSimScans, TaskKind, duet_submission_json, load_duet_model,
-    load_encoded_episodes, run_duet,
+    DuetRunConfig, Hdf5FeatureConfig, Hdf5Features, MatterSimScans, TaskKind, duet_env_order, duet_submission_json,
+    load_duet_model, load_encoded_episodes, run_duet,
 };
 use sali_eval::report::{JsonOutput, results_table};
 use sali_eval::{Annotations, Connectivity, EvalConfig, Evaluator, ObjectVisibility, Protocol, Submission};
@@ -83,7 +83,9 @@ pub fn run(args: &RealArgs, features: Option<&Path>, root: &Path, out: &Path, js
         obj_feat_size: cfg.obj_feat_size,
         max_objects: None,
     })?;
-    let episodes = load_encoded_episodes(&annotations, task)?;
+    let mut episodes = load_encoded_episodes(&annotations, task)?;
+    // DUET's env order (`random.seed(0); random.shuffle`): the submission comes out byte for byte as DUET's.
+    duet_env_order(&mut episodes, 0);
     let mut scans: Vec<String> = episodes.iter().map(|e| e.episode.scan.clone()).collect();
     scans.sort();
     scans.dedup();
