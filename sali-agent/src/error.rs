@@ -106,9 +106,9 @@ pub enum AgentError {
     /// From the simulator or the world.
     #[error(transparent)]
     Env(#[from] EnvError),
-    /// A DUET HDF5 feature file.
+    /// A DUET HDF5 feature file (boxed: it names file, dataset and shapes, and errors stay small).
     #[error(transparent)]
-    Hdf5(#[from] crate::hdf5_features::Hdf5FeatureError),
+    Hdf5(Box<crate::hdf5_features::Hdf5FeatureError>),
     /// From the memory.
     #[error(transparent)]
     Graph(#[from] GraphError),

@@ -82,6 +82,12 @@ pub enum Hdf5FeatureError {
     Config(String),
 }
 
+impl From<Hdf5FeatureError> for crate::error::AgentError {
+    fn from(e: Hdf5FeatureError) -> Self {
+        crate::error::AgentError::Hdf5(Box::new(e))
+    }
+}
+
 /// Where the files are and how DUET's readers were configured.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Hdf5FeatureConfig {

@@ -52,8 +52,11 @@ impl MatterSimScans {
 /// was the first (fresh `make_candidate`) or served from the buffer. Shared by the batches of one run.
 #[derive(Debug, Default)]
 pub struct CandidateBuffer {
-    lists: Mutex<HashMap<(String, usize), Arc<Vec<DuetCandidate>>>>,
+    lists: Mutex<CandidateLists>,
 }
+
+/// (scan, viewpoint index) → its candidates.
+type CandidateLists = HashMap<(String, usize), Arc<Vec<DuetCandidate>>>;
 
 impl CandidateBuffer {
     /// The candidates at viewpoint `ix` and whether DUET's buffer already held them.

@@ -40,7 +40,7 @@ fn viewpoints() -> Option<Vec<(String, String)>> {
 
 fn hdf5_err(e: AgentError) -> Hdf5FeatureError {
     match e {
-        AgentError::Hdf5(e) => e,
+        AgentError::Hdf5(e) => *e,
         other => panic!("not an HDF5 error: {other}"),
     }
 }
