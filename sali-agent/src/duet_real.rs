@@ -183,10 +183,10 @@ impl Navigator for EncodedNavigator<'_> {
     }
 }
 
-/// Where a DUET model comes from: a checkpoint written by DUET's `torch.save` (told apart by its first bytes, any
-/// name; converted in memory by
-/// `sali_policy::duet::checkpoint`, every key and shape checked) or a safetensors file under DUET's keys; the
-/// config from `config` or, for a file written by `cargo xtask convert-duet`, its metadata.
+/// Where a DUET model comes from: a checkpoint written by DUET's `torch.save` (told apart from safetensors by its
+/// first bytes, whatever its name; converted in memory by `sali_policy::duet::checkpoint`, every key and shape
+/// checked) or a safetensors file under DUET's keys; the config from `config` or, for a file written by
+/// `cargo xtask convert-duet`, its metadata.
 pub fn load_duet_model(checkpoint: &Path, config: Option<&Path>) -> Result<GlocalTextPathNavCMT> {
     let is_pt = !is_safetensors(checkpoint)?;
     let cfg = match config {

@@ -7,7 +7,8 @@
 //! ([`house_episodes`], [`language`], [`viewpoint_bboxes`]), and the dataset writer ([`World`]). Floor plans follow
 //! room-adjacency priors ([`adjacency`]; measured by [`plan_stats`], datasets by [`stats`]). The [`Simulator`] runs
 //! episodes over any scan graph (procedural or real) with observations from the renderer or from panoramas on disk
-//! ([`ObservationSource`]); [`WorldData`] and [`ImaginationSamples`] render training data (panoramas, views,
+//! ([`ObservationSource`]); on real Matterport connectivity, [`MatterSimScan`] gives the Matterport3D Simulator's and
+//! DUET's candidates bit for bit; [`WorldData`] and [`ImaginationSamples`] render training data (panoramas, views,
 //! imagination samples) on demand, deterministically by seed. It trains nothing and scores nothing: metrics live in
 //! `sali-eval`, whose types it reads and writes.
 //!
