@@ -179,6 +179,9 @@ impl File {
             FloatRead::Dtype => self.dtype_err(key, "", d.dtype(), "float32 (or float16 / float64)"),
             FloatRead::Decode(m) => self.read_err(key, m),
         })?;
+        if all.len() != n * cols {
+            return Err(self.read_err(key, format!("{} values for shape {shape:?}", all.len())));
+        }
         let mut out = Vec::with_capacity(n * width);
         for r in 0..n {
             out.extend_from_slice(&all[r * cols..r * cols + width]);

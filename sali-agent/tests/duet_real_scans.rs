@@ -40,6 +40,11 @@ fn load(path: PathBuf) -> Value {
     serde_json::from_str(&std::fs::read_to_string(&path).expect("read")).expect("json")
 }
 
+thread_local! {
+    /// The largest fused-logit difference from DUET's seen by this thread's comparisons (reported).
+    static MAX_DIFF: std::cell::Cell<f64> = const { std::cell::Cell::new(0.0) };
+}
+
 /// The reference's `margin` below this flags the step (README: `near_tie_threshold`).
 const NEAR_TIE: f64 = 1e-4;
 
@@ -129,7 +134,11 @@ fn compare(
             for (a, b) in step.fused_logits.iter().zip(logits) {
                 match b.as_f64() {
                     None => assert_eq!(*a, f32::NEG_INFINITY, "{what}: a masked slot"),
-                    Some(b) => assert!((f64::from(*a) - b).abs() < 1e-5, "{what}: logit {a} vs {b}"),
+                    Some(b) => {
+                        let d = (f64::from(*a) - b).abs();
+                        MAX_DIFF.with(|m| m.set(m.get().max(d)));
+                        assert!(d < 1e-5, "{what}: logit {a} vs {b}");
+                    }
                 }
             }
             assert!((f64::from(step.stop_prob) - f(&s["stop_prob"])).abs() < 1e-5, "{what}: stop_prob");
@@ -173,7 +182,11 @@ fn r2r_walks_like_duet() {
     // DUET's own batches (the padded last one included), so its candidate buffer fills in the same order.
     let (out, first) = run(TaskKind::R2r, &inp, duet_order(&steps));
     let (same, lenient) = compare(TaskKind::R2r, &out, &first, &steps, true);
-    eprintln!("R2R: {same} of 42 trajectories identical to DUET's, {lenient} differ after a flagged near tie");
+    eprintln!(
+        "R2R: {same} of 42 trajectories identical to DUET's, {lenient} differ after a flagged near tie; \
+         max |fused logit - DUET's| {:.2e}",
+        MAX_DIFF.with(std::cell::Cell::get)
+    );
     assert_eq!(same + lenient, 42);
     assert!(same >= 40, "{same} identical trajectories of 42");
     // Annotation order: the same decisions (the buffer's history only moves bits).
@@ -229,7 +242,9 @@ fn reverie_walks_and_grounds_like_duet() {
     let (out, first) = run(TaskKind::Reverie, &inp, duet_order(&steps));
     let (same, lenient) = compare(TaskKind::Reverie, &out, &first, &steps, true);
     eprintln!(
-        "REVERIE: {same} of 20 trajectories and predObjIds identical to DUET's, {lenient} differ after a near tie"
+        "REVERIE: {same} of 20 trajectories and predObjIds identical to DUET's, {lenient} differ after a near tie; \
+         max |fused logit - DUET's| {:.2e}",
+        MAX_DIFF.with(std::cell::Cell::get)
     );
     assert_eq!(same + lenient, 20);
     assert!(same >= 19, "{same} identical trajectories of 20");
