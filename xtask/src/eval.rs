@@ -69,6 +69,9 @@ pub enum Task {
 
 pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     let root = crate::project_root();
+    if args.features.is_some() && args.world.is_none() && args.real.connectivity.is_none() {
+        anyhow::bail!("--features needs --world DIR or --connectivity DIR");
+    }
     if args.real.connectivity.is_some() {
         let features = args.features.as_deref();
         return crate::eval_real::run(&args.real, features, &root, &root.join(&args.out), args.json);
