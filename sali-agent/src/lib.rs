@@ -38,12 +38,16 @@
 
 mod agent;
 mod controls;
+mod duet_real;
 mod episodes;
 mod error;
 mod features;
+mod hdf5_features;
 mod imagine;
+mod mattersim_world;
 mod navigator;
 mod policy;
+mod python_random;
 pub mod replay;
 mod rollout;
 mod rules;
@@ -51,6 +55,10 @@ mod world;
 
 pub use agent::{Agent, AgentConfig, EpisodeResult, submission, submission_json};
 pub use controls::{RandomWalkConfig, random_walk, shuffle_instructions};
+pub use duet_real::{
+    DUET_MAX_INSTR_LEN, DuetRun, DuetRunConfig, EncodedEpisode, EncodedNavigator, duet_env_order, duet_submission_json,
+    load_duet_model, load_encoded_episodes, run_duet,
+};
 pub use episodes::{
     Episode, TaskKind, annotation_path, load_episodes, r2r_episodes, reverie_episodes, scoring_annotation_path,
 };
@@ -59,14 +67,17 @@ pub use features::{
     FeatureSource, FileFeatures, HISTOGRAM_RAW_DIM, HistogramConfig, ObjectFeature, SemanticHistogramFeatures,
     ViewpointFeatures,
 };
+pub use hdf5_features::{Hdf5FeatureConfig, Hdf5FeatureError, Hdf5Features};
 pub use imagine::{
     EncodedNode, EncodedTree, ImaginationCache, ImaginationParts, ImaginationStats, MemoryMode, TreeImagination,
     imagined_frame, real_frame,
 };
+pub use mattersim_world::{CandidateBuffer, MatterSimScans, MatterSimWorld, ObservedStep};
 pub use navigator::{
     ModelNavigator, encode_instructions, host_f32, imagination_inputs, navigation_inputs, panorama_inputs,
 };
 pub use policy::Policy;
+pub use python_random::PythonRandom;
 pub use rollout::{
     ActionRule, CandidateView, ChoiceContext, Decision, EndReason, EndRule, EpisodeRecord, EpisodeWorld, Imagination,
     ImaginedCounts, NavigationStep, Navigator, PanoramaStep, RealityOnly, RolloutConfig, StepObservation, StepRecord,

@@ -7,7 +7,8 @@
 //! ([`house_episodes`], [`language`], [`viewpoint_bboxes`]), and the dataset writer ([`World`]). Floor plans follow
 //! room-adjacency priors ([`adjacency`]; measured by [`plan_stats`], datasets by [`stats`]). The [`Simulator`] runs
 //! episodes over any scan graph (procedural or real) with observations from the renderer or from panoramas on disk
-//! ([`ObservationSource`]); [`WorldData`] and [`ImaginationSamples`] render training data (panoramas, views,
+//! ([`ObservationSource`]); on real Matterport connectivity, [`MatterSimScan`] gives the Matterport3D Simulator's and
+//! DUET's candidates bit for bit; [`WorldData`] and [`ImaginationSamples`] render training data (panoramas, views,
 //! imagination samples) on demand, deterministically by seed. It trains nothing and scores nothing: metrics live in
 //! `sali-eval`, whose types it reads and writes.
 //!
@@ -33,6 +34,7 @@ mod floorplan;
 mod furnish;
 mod house;
 pub mod language;
+mod mattersim;
 mod navgraph;
 mod observe;
 pub mod plan_stats;
@@ -51,6 +53,10 @@ pub use episodes::{
 pub use error::{EnvError, Result, write_atomically};
 pub use house::{Door, House, HouseConfig, Object, Rect, Room, Shape, Wall, WallAxis, object_names};
 pub use language::{InstructionWriter, Style};
+pub use mattersim::{
+    CachedDuetCandidate, DuetCandidate, ELEVATION_INCREMENT, HEADING_INCREMENT, MatterSimCamera, MatterSimScan,
+    MatterSimState, NavigableLocation,
+};
 pub use navgraph::{GraphConfig, NavGraph, Viewpoint};
 pub use observe::{
     DEPTH_UNITS_PER_METRE, DiskSource, ObservationSource, RenderSource, panorama_from_png_bytes, panorama_pixel,

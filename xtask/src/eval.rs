@@ -45,7 +45,8 @@ pub struct EvalArgs {
     #[arg(long)]
     pub weights: Option<PathBuf>,
     /// View (and REVERIE object) features of the world, written by `cargo xtask features` (default: the world's
-    /// `features.safetensors` if it has one, else computed now with `--view-encoder` into the output folder).
+    /// `features.safetensors` if it has one, else computed now with `--view-encoder` into the output folder); with
+    /// --connectivity, DUET's HDF5 view features.
     #[arg(long)]
     pub features: Option<PathBuf>,
     /// Use the oracle-style semantic-histogram features (computed from the world's renderer) instead.
@@ -66,6 +67,9 @@ pub struct EvalArgs {
     pub seed: u64,
     #[command(flatten)]
     pub imagination: ImaginationFlags,
+    /// A DUET checkpoint on real scans (`--connectivity`, `crate::eval_real`).
+    #[command(flatten)]
+    pub real: crate::eval_real::RealArgs,
 }
 
 /// `--task`.
@@ -79,6 +83,10 @@ pub enum Task {
 
 pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     let root = crate::project_root();
+    if args.real.connectivity.is_some() {
+        let features = args.features.as_deref();
+        return crate::eval_real::run(&args.real, features, &root, &root.join(&args.out), args.json);
+    }
     if !args.example {
         let task = match args.task {
             Task::R2r => sali_agent::TaskKind::R2r,

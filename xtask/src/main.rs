@@ -9,6 +9,7 @@ mod convert_duet;
 mod eval;
 mod eval_agent;
 mod eval_pictures;
+mod eval_real;
 mod features;
 mod fuzz;
 mod gen_vocab;
