@@ -87,6 +87,14 @@ struct TreeRequest {
     neighbours: Vec<usize>,
 }
 
+/// A request's tree, imagined and encoded, with what it cost.
+struct Imagined {
+    sample: usize,
+    nodes: Vec<EncodedNode>,
+    tree_seconds: f64,
+    encode_seconds: f64,
+}
+
 /// Trees already imagined, by scan, history viewpoints (oldest first) and the neighbours imagined, with counters.
 #[derive(Debug, Default)]
 pub struct ImaginationCache {
@@ -253,12 +261,7 @@ impl<'a> TreeImagination<'a> {
     }
 
     /// Imagine and encode one request (a cache miss).
-    fn imagine_request(
-        &self,
-        i: usize,
-        obs: &StepObservation,
-        req: &TreeRequest,
-    ) -> Result<(Vec<EncodedNode>, f64, f64)> {
+    fn imagine_request(&self, i: usize, obs: &StepObservation, req: &TreeRequest) -> Result<Imagined> {
         let start = Instant::now();
         let frames: Vec<PanoFrame> = self.history[i].iter().map(|(_, f)| (**f).clone()).collect();
         let positions: Vec<Point3<f64>> = req
@@ -279,7 +282,7 @@ impl<'a> TreeImagination<'a> {
         for n in &mut encoded {
             n.neighbour = n.neighbour.map(|k| req.neighbours[k]);
         }
-        Ok((encoded, tree_seconds, start.elapsed().as_secs_f64()))
+        Ok(Imagined { sample: i, nodes: encoded, tree_seconds, encode_seconds: start.elapsed().as_secs_f64() })
     }
 
     /// The 36 views of every imagined panorama through the view encoder.
@@ -437,13 +440,13 @@ impl Imagination for TreeImagination<'_> {
             trees.push((i, hit, req));
         }
         let this = &*self;
-        let imagined: Vec<Result<(usize, Vec<EncodedNode>, f64, f64)>> = trees
+        let imagined: Vec<Result<Imagined>> = trees
             .par_iter()
             .filter(|(_, hit, _)| hit.is_none())
-            .map(|(i, _, req)| this.imagine_request(*i, &observations[*i], req).map(|(n, a, b)| (*i, n, a, b)))
+            .map(|(i, _, req)| this.imagine_request(*i, &observations[*i], req))
             .collect();
         for r in imagined {
-            let (i, nodes, tree_seconds, encode_seconds) = r?;
+            let Imagined { sample: i, nodes, tree_seconds, encode_seconds } = r?;
             let slot = trees
                 .iter_mut()
                 .find(|(k, hit, _)| *k == i && hit.is_none())

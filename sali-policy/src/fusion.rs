@@ -353,9 +353,9 @@ mod tests {
         }
         let bad = vec![vec![0i64, 2, 3, -2], vec![1, -1, 3, 3]];
         let err = imagination_fusion_tensors(
-            &Tensor::zeros((2, 4), candle_core::DType::F32, &dev).unwrap(),
-            &Tensor::zeros((2, 4), candle_core::DType::F32, &dev).unwrap(),
-            &Tensor::zeros(2, candle_core::DType::F32, &dev).unwrap(),
+            &Tensor::zeros((2, 4), DType::F32, &dev).unwrap(),
+            &Tensor::zeros((2, 4), DType::F32, &dev).unwrap(),
+            &Tensor::zeros(2, DType::F32, &dev).unwrap(),
             &bad,
             &masks,
         )

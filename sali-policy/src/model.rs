@@ -222,7 +222,7 @@ impl GlocalTextPathNavCMT {
 
     /// Raw `global_sap_head` scores `[B, Lg]` as a tensor (the autograd form of [`Self::global_scores`]).
     pub(crate) fn global_score_tensor(&self, gmap_embeds: &Tensor) -> Result<Tensor> {
-        Ok(self.global_sap_head.forward(gmap_embeds)?)
+        self.global_sap_head.forward(gmap_embeds)
     }
 
     /// The differentiable tail of [`Self::forward_navigation_tensors`] given the (possibly SALI-adjusted) global

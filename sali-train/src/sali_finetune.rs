@@ -115,7 +115,8 @@ impl SaliFinetuneConfig {
         if self.batch_size == 0 || self.eval_every == 0 || self.max_action_len == 0 {
             return Err(TrainError::Config("batch_size, eval_every and max_action_len must be positive".into()));
         }
-        if !(self.lr.is_finite() && self.lr > 0.0) || !(self.sample_weight >= 0.0) {
+        let sample_ok = self.sample_weight.is_finite() && self.sample_weight >= 0.0;
+        if !(self.lr.is_finite() && self.lr > 0.0 && sample_ok) {
             return Err(TrainError::Config(format!(
                 "learning rate {} must be positive and sample_weight {} non-negative",
                 self.lr, self.sample_weight

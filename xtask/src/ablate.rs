@@ -15,7 +15,7 @@ use sali_eval::report::JsonOutput;
 use sali_eval::{Annotations, Connectivity, EvalConfig, Evaluator, ObjectVisibility, Protocol, Report, Submission};
 use serde::Serialize;
 
-use crate::eval_agent::{EvalContext, LoadedPolicy, RunImagination, run_episodes};
+use crate::eval_agent::{EvalContext, LoadedPolicy, RunImagination, RunSpec, run_episodes};
 use crate::imagination::{ImaginationFlags, ImaginationSettings, Memory, build_tree, load_kit};
 
 /// Flags of `cargo xtask ablate`.
@@ -72,6 +72,14 @@ struct Row {
     flags: &'static str,
     memory: Memory,
     imagination: ImaginationFlags,
+    /// The reality row runs the reality-only checkpoint; every other row the SALI one.
+    weights: Checkpoint,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Checkpoint {
+    Reality,
+    Sali,
 }
 
 fn rows(base: &ImaginationFlags) -> Vec<Row> {
@@ -81,26 +89,56 @@ fn rows(base: &ImaginationFlags) -> Vec<Row> {
         g
     };
     vec![
-        Row { name: "reality", flags: "--memory reality", memory: Memory::Reality, imagination: base.clone() },
+        Row {
+            name: "reality",
+            flags: "--memory reality",
+            memory: Memory::Reality,
+            imagination: base.clone(),
+            weights: Checkpoint::Reality,
+        },
+        // A control beyond the paper's tables: the SALI checkpoint with imagination off separates what SALI's
+        // fine-tuning changed from what imagination adds.
+        Row {
+            name: "reality_sali_weights",
+            flags: "--memory reality --weights <sali>",
+            memory: Memory::Reality,
+            imagination: base.clone(),
+            weights: Checkpoint::Sali,
+        },
         Row {
             name: "imagination",
             flags: "--memory imagination",
             memory: Memory::Imagination,
             imagination: base.clone(),
+            weights: Checkpoint::Sali,
         },
-        Row { name: "hybrid", flags: "--memory hybrid", memory: Memory::Hybrid, imagination: base.clone() },
+        Row {
+            name: "hybrid",
+            flags: "--memory hybrid",
+            memory: Memory::Hybrid,
+            imagination: base.clone(),
+            weights: Checkpoint::Sali,
+        },
         Row {
             name: "m1_n4",
             flags: "--steps 1 --max-imagined 4",
             memory: Memory::Hybrid,
             imagination: with(|g| g.steps = Some(1)),
+            weights: Checkpoint::Sali,
         },
-        Row { name: "m2_n4", flags: "--steps 2 --max-imagined 4", memory: Memory::Hybrid, imagination: base.clone() },
+        Row {
+            name: "m2_n4",
+            flags: "--steps 2 --max-imagined 4",
+            memory: Memory::Hybrid,
+            imagination: base.clone(),
+            weights: Checkpoint::Sali,
+        },
         Row {
             name: "m2_n8",
             flags: "--steps 2 --max-imagined 8",
             memory: Memory::Hybrid,
             imagination: with(|g| g.max_imagined = Some(8)),
+            weights: Checkpoint::Sali,
         },
         Row {
             name: "aux_none",
@@ -110,24 +148,28 @@ fn rows(base: &ImaginationFlags) -> Vec<Row> {
                 g.no_room_model = true;
                 g.no_waypoint_model = true;
             }),
+            weights: Checkpoint::Sali,
         },
         Row {
             name: "aux_room",
             flags: "--no-waypoint-model",
             memory: Memory::Hybrid,
             imagination: with(|g| g.no_waypoint_model = true),
+            weights: Checkpoint::Sali,
         },
         Row {
             name: "aux_waypoint",
             flags: "--no-room-model",
             memory: Memory::Hybrid,
             imagination: with(|g| g.no_room_model = true),
+            weights: Checkpoint::Sali,
         },
         Row {
             name: "gamma_fixed",
             flags: "--gamma 0.5",
             memory: Memory::Hybrid,
             imagination: with(|g| g.gamma = Some(sali_policy::Gamma::Fixed(0.5))),
+            weights: Checkpoint::Sali,
         },
     ]
 }
@@ -213,11 +255,11 @@ pub fn run(args: &AblateArgs) -> anyhow::Result<()> {
     let mut reports: BTreeMap<&str, Report> = BTreeMap::new();
     for row in &selected {
         let settings = row.imagination.settings(row.memory)?;
-        let (weights, policy_memory) = if row.memory == Memory::Reality {
-            (&reality_weights, Memory::Reality)
-        } else {
-            (&sali_weights, row.memory)
+        let weights = match row.weights {
+            Checkpoint::Reality => &reality_weights,
+            Checkpoint::Sali => &sali_weights,
         };
+        let policy_memory = row.memory;
         let policy = LoadedPolicy::load(&weights.join("weights.safetensors"), &ctx.cfg, policy_memory, settings.gamma)?;
         let tree_key = tree_key(&settings);
         let tree = match row.memory {
@@ -228,8 +270,8 @@ pub fn run(args: &AblateArgs) -> anyhow::Result<()> {
         let before = cache.stats().trees;
         let imagination = tree.as_ref().map(|t| RunImagination { kit: &kit, tree: t, cache });
         let label = format!("{} ({})", row.name, settings.label());
-        let (results, seconds) =
-            run_episodes(&ctx, &connectivity, &policy, &settings, imagination, &episodes, &label, None)?;
+        let spec = RunSpec { policy: &policy, settings: &settings, imagination, label: &label, snapshots: None };
+        let (results, seconds) = run_episodes(&ctx, &connectivity, &spec, &episodes)?;
         let imagined_trees = cache.stats().trees - before;
         let dir = out.join(row.name);
         std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;

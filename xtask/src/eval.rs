@@ -52,9 +52,10 @@ pub struct EvalArgs {
     /// Use the oracle-style semantic-histogram features (computed from the world's renderer) instead.
     #[arg(long, conflicts_with = "features")]
     pub histogram_features: bool,
-    /// Run only the first N episodes of the split.
-    #[arg(long)]
-    pub episodes: Option<usize>,
+    /// Run the first N episodes of the split, or `all` (default: all for reality; the first
+    /// 12 with imagination, which costs seconds per episode on a CPU).
+    #[arg(long, value_parser = parse_episodes)]
+    pub episodes: Option<Episodes>,
     /// Print sali-eval's JSON object instead of the tables.
     #[arg(long)]
     pub json: bool,
@@ -70,6 +71,26 @@ pub struct EvalArgs {
     /// A DUET checkpoint on real scans (`--connectivity`, `crate::eval_real`).
     #[command(flatten)]
     pub real: crate::eval_real::RealArgs,
+}
+
+/// `--episodes`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Episodes {
+    All,
+    First(usize),
+}
+
+/// Episodes an imagination run covers unless told: about two minutes on two cores.
+pub const DEFAULT_IMAGINATION_EPISODES: usize = 12;
+
+fn parse_episodes(s: &str) -> Result<Episodes, String> {
+    match s {
+        "all" => Ok(Episodes::All),
+        _ => match s.parse::<usize>() {
+            Ok(n) if n > 0 => Ok(Episodes::First(n)),
+            _ => Err(format!("`{s}` is neither `all` nor a positive number")),
+        },
+    }
 }
 
 /// `--task`.
@@ -116,7 +137,17 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
             imagination_flags: &args.imagination,
             weights: &weights,
             features: features.as_deref(),
-            max_episodes: args.episodes,
+            max_episodes: match (args.episodes, args.memory) {
+                (Some(Episodes::All), _) | (None, Memory::Reality) => None,
+                (Some(Episodes::First(n)), _) => Some(n),
+                (None, _) => {
+                    eprintln!(
+                        "imagination run: the first {DEFAULT_IMAGINATION_EPISODES} episodes (`--episodes all` for the \
+                         whole split)"
+                    );
+                    Some(DEFAULT_IMAGINATION_EPISODES)
+                }
+            },
             out: &out,
             json: args.json,
             control: args.control,

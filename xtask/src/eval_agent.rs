@@ -158,17 +158,25 @@ pub struct RunImagination<'a> {
     pub cache: &'a sali_agent::ImaginationCache,
 }
 
-/// Run `policy` over `episodes` with the settings' memory; the results and the seconds taken.
+/// One run of [`run_episodes`]: the policy, its memory settings and imagination, a label for the progress bar, and
+/// whether the memory is snapshot at every step (for pictures).
+#[derive(Clone, Copy)]
+pub struct RunSpec<'a> {
+    pub policy: &'a LoadedPolicy,
+    pub settings: &'a ImaginationSettings,
+    pub imagination: Option<RunImagination<'a>>,
+    pub label: &'a str,
+    pub snapshots: Option<sali_graph::ExportConfig>,
+}
+
+/// Run a spec's policy over `episodes` with its memory; the results and the seconds taken.
 pub fn run_episodes(
     ctx: &EvalContext,
     connectivity: &Connectivity,
-    policy: &LoadedPolicy,
-    settings: &ImaginationSettings,
-    imagination: Option<RunImagination<'_>>,
+    spec: &RunSpec<'_>,
     episodes: &[sali_agent::Episode],
-    label: &str,
-    snapshots: Option<sali_graph::ExportConfig>,
 ) -> anyhow::Result<(Vec<sali_agent::EpisodeResult>, f64)> {
+    let RunSpec { policy, settings, imagination, label, snapshots } = *spec;
     if settings.memory != sali_agent::MemoryMode::Reality && imagination.is_none() {
         bail!("memory `{}` without the imagination models", settings.memory.name());
     }
@@ -220,8 +228,8 @@ fn run_agent(
     let label = format!("{} {}", a.task.name(), a.split);
     // Memory snapshots feed the pictures; only a short run keeps them all.
     let snapshots = (episodes.len() <= PICTURE_RUN_EPISODES).then_some(sali_graph::ExportConfig::default());
-    let (results, seconds) =
-        run_episodes(&ctx, connectivity, &policy, &a.imagination, imagination, episodes, &label, snapshots)?;
+    let spec = RunSpec { policy: &policy, settings: &a.imagination, imagination, label: &label, snapshots };
+    let (results, seconds) = run_episodes(&ctx, connectivity, &spec, episodes)?;
     if !a.json {
         let pictures = crate::eval_pictures::write(&crate::eval_pictures::PictureInputs {
             out: a.out,
@@ -310,8 +318,8 @@ fn write(path: &Path, text: &str) -> anyhow::Result<()> {
 /// A policy checkpoint as the run needs it: DUET for reality, SALI for an imagination or hybrid memory (a SALI
 /// checkpoint also runs reality: without imagination inputs it is DUET exactly).
 pub enum LoadedPolicy {
-    Duet(GlocalTextPathNavCMT),
-    Sali(SaliPolicy),
+    Duet(Box<GlocalTextPathNavCMT>),
+    Sali(Box<SaliPolicy>),
 }
 
 impl LoadedPolicy {
@@ -326,12 +334,12 @@ impl LoadedPolicy {
             })
         };
         if memory != Memory::Reality {
-            return Ok(Self::Sali(sali()?));
+            return Ok(Self::Sali(Box::new(sali()?)));
         }
         match GlocalTextPathNavCMT::from_safetensors(path, cfg, &Device::Cpu) {
-            Ok(m) => Ok(Self::Duet(m)),
+            Ok(m) => Ok(Self::Duet(Box::new(m))),
             Err(sali_policy::PolicyError::UnusedWeights { first, .. }) if first.starts_with("imagination_") => {
-                Ok(Self::Sali(sali()?))
+                Ok(Self::Sali(Box::new(sali()?)))
             }
             Err(e) => {
                 Err(anyhow::Error::new(e).context(format!("the weights {} do not fit the config", path.display())))
@@ -341,8 +349,8 @@ impl LoadedPolicy {
 
     pub fn policy(&self) -> sali_agent::Policy<'_> {
         match self {
-            Self::Duet(m) => m.into(),
-            Self::Sali(s) => s.into(),
+            Self::Duet(m) => m.as_ref().into(),
+            Self::Sali(s) => s.as_ref().into(),
         }
     }
 }

@@ -48,6 +48,7 @@ fn run_task(task: &str, reverie: bool) {
         task,
         "--memory",
         "reality",
+        "--histogram-features",
         "--weights",
         weights.to_str().expect("utf8"),
         "--out",
@@ -92,7 +93,15 @@ fn missing_split_and_unfitting_weights_are_clear_errors() {
     let world = root().join("fixtures/world");
     let weights = tmp.path().join("policy");
     random_policy(&weights, false);
-    let base = ["--world", world.to_str().expect("utf8"), "--weights", weights.to_str().expect("utf8")];
+    let base = [
+        "--world",
+        world.to_str().expect("utf8"),
+        "--memory",
+        "reality",
+        "--histogram-features",
+        "--weights",
+        weights.to_str().expect("utf8"),
+    ];
     let out = eval(&[&base[..], &["--split", "no_such_split", "--out", tmp.path().to_str().expect("utf8")]].concat());
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("no r2r episodes for split `no_such_split`"));
@@ -120,7 +129,8 @@ fn controls_and_the_test_split_run_and_score() {
     let w = world.to_str().expect("utf8");
     let run = |extra: &[&str], out: &str| -> serde_json::Value {
         let out_dir = tmp.path().join(out);
-        let o = eval(&[&["--world", w, "--json", "--out", out_dir.to_str().expect("utf8")][..], extra].concat());
+        let base = ["--world", w, "--memory", "reality", "--histogram-features", "--json", "--out"];
+        let o = eval(&[&base[..], &[out_dir.to_str().expect("utf8")], extra].concat());
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         serde_json::from_slice(&o.stdout).expect("json on stdout")
     };
@@ -148,4 +158,31 @@ fn controls_and_the_test_split_run_and_score() {
             .zip(&b)
             .all(|(x, y)| x["instr_id"] == y["instr_id"] && x["record"]["legs"][0] == y["record"]["legs"][0])
     );
+}
+
+/// Imagination flags that contradict the memory, and a hybrid run on weights without SALI's heads, are refused with
+/// exit code 2 and a message naming the problem.
+#[test]
+fn contradicting_imagination_flags_and_missing_heads_are_refused() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let world = root().join("fixtures/world");
+    let weights = tmp.path().join("policy");
+    random_policy(&weights, false);
+    let (w, p, o) =
+        (world.to_str().expect("utf8"), weights.to_str().expect("utf8"), tmp.path().to_str().expect("utf8"));
+    let out =
+        eval(&["--world", w, "--weights", p, "--out", o, "--memory", "reality", "--steps", "2", "--gamma", "0.5"]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--steps, --gamma configure imagination"), "{err}");
+    let out = eval(&["--world", w, "--weights", p, "--out", o, "--memory", "hybrid", "--steps", "0"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--steps 0"));
+    let out = eval(&["--world", w, "--weights", p, "--out", o, "--gamma", "1.5"]);
+    assert_eq!(out.status.code(), Some(2));
+    // A DUET checkpoint has no imagination heads.
+    let out = eval(&["--world", w, "--weights", p, "--out", o, "--histogram-features", "--memory", "hybrid"]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("not a SALI checkpoint") && err.contains("imagination_"), "{err}");
 }
