@@ -160,6 +160,8 @@ impl std::fmt::Debug for SaliFinetuneInputs<'_> {
 /// What a run produced.
 #[derive(Debug, Clone)]
 pub struct SaliFinetuneReport {
+    /// The summed imitation loss of each iteration (teacher plus weighted sampled rollout).
+    pub losses: Vec<f32>,
     pub validation: Vec<AgentValidation>,
     pub best: AgentValidation,
     pub iterations_run: usize,
@@ -301,6 +303,7 @@ pub fn finetune_sali(
     let bar = progress_bar(cfg.iterations, progress);
     let clock = std::time::Instant::now();
     let mut iterations_run = 0;
+    let mut loss_log = Vec::with_capacity(cfg.iterations);
     for it in 1..=cfg.iterations {
         let mut rollouts = vec![(Feedback::Teacher, 1.0)];
         if cfg.sample_weight > 0.0 {
@@ -330,6 +333,7 @@ pub fn finetune_sali(
         let grads = total.backward()?;
         let grad_norm = opt.step(&grads, cfg.lr, cfg.grad_clip)?;
         iterations_run = it;
+        loss_log.push(value);
         if let Some(log) = &mut log {
             log.line(&serde_json::json!({"kind": "train", "iteration": it, "teacher_loss": parts[0],
                 "sample_loss": parts[1], "grad_norm": grad_norm,
@@ -353,6 +357,7 @@ pub fn finetune_sali(
     bar.finish_and_clear();
     let seconds_per_iteration = clock.elapsed().as_secs_f64() / iterations_run.max(1) as f64;
     let report = SaliFinetuneReport {
+        losses: loss_log,
         validation,
         best: best.0,
         iterations_run,

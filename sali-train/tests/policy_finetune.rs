@@ -180,3 +180,143 @@ fn committed_policy_weights_load() {
         assert!(manifest.metrics.contains_key(key), "manifest lacks {key}");
     }
 }
+
+/// SALI fine-tuning on the committed fixture world with tiny models: the imitation loss falls, only the paper's
+/// trained parts move (the panorama encoder, the local branch and DUET's heads stay bit for bit), the run writes a
+/// SALI policy directory, and bad input is a typed error.
+mod sali_finetuning {
+    use std::path::Path;
+    use std::sync::Arc;
+
+    use crate::common::{C, D, vocab, vocab_len, world_dir, write_features};
+    use candle_core::Device;
+    use candle_nn::VarMap;
+    use sali_agent::{ImaginationCache, ImaginationParts, TaskKind};
+    use sali_env::{ObservationSource, PanoramaConfig, RenderSource, ViewConfig, WorldData};
+    use sali_imagine::{
+        ImaginationModels, ImaginationTree, InpaintConfig, Inpainter, NmsConfig, RoomRefinement, SpadeConfig,
+        SpadeGenerator, TreeConfig, WaypointConfig, WaypointModel, WaypointSource, trainable_vb,
+    };
+    use sali_policy::{GlocalTextPathNavCMT, SaliConfig, SaliPolicy, ViewEncoder, ViewEncoderConfig, Weights};
+    use sali_train::{
+        MANIFEST_FILE, POLICY_CONFIG_FILE, POLICY_WEIGHTS_FILE, PolicyPretrainConfig, Provenance, SALI_TRAINED,
+        SaliFinetuneConfig, SaliFinetuneInputs, finetune_sali, load_manifest,
+    };
+
+    const H: usize = 16;
+
+    fn tree() -> ImaginationTree {
+        let vm = VarMap::new();
+        let vb = trainable_vb(&vm, 3, &Device::Cpu);
+        let classes = sali_env::semantics::NUM_CLASSES;
+        let inpaint =
+            Inpainter::load(vb.pp("inpaint"), &InpaintConfig { classes, height: H, ..InpaintConfig::tiny() }).unwrap();
+        let spade =
+            SpadeGenerator::load(vb.pp("spade"), &SpadeConfig { classes, height: H, ..SpadeConfig::tiny() }).unwrap();
+        let waypoint =
+            WaypointModel::load(vb.pp("waypoint"), &WaypointConfig { height: H, ..WaypointConfig::tiny() }).unwrap();
+        let models = ImaginationModels { inpaint, room: None, spade, waypoint: Some(waypoint) };
+        let cfg = TreeConfig {
+            steps: 2,
+            history: 2,
+            per_step_cap: 2,
+            room: RoomRefinement::Off,
+            waypoints: WaypointSource::Model(NmsConfig::default()),
+            seed: 1,
+        };
+        ImaginationTree::new(models, cfg).unwrap()
+    }
+
+    fn encoder() -> ViewEncoder {
+        let cfg = ViewEncoderConfig { feature_size: D, ..ViewEncoderConfig::tiny() };
+        let w = Weights::from_tensors(
+            sali_policy::ViewEncoderPretraining::init(&cfg, 2, &Device::Cpu).unwrap(),
+            &Device::Cpu,
+        );
+        ViewEncoder::load(w.root().pp("encoder"), &cfg).unwrap()
+    }
+
+    /// A reality-only policy directory (seeded DUET weights), what `train sali --init` reads.
+    fn duet_dir(dir: &Path) -> sali_policy::Config {
+        let model = PolicyPretrainConfig::tiny(TaskKind::R2r, D, C, vocab_len(), 1, 0).model;
+        let w = Weights::random(4, 0.05, &Device::Cpu);
+        GlocalTextPathNavCMT::load(w.root(), &model).unwrap();
+        std::fs::create_dir_all(dir).unwrap();
+        candle_core::safetensors::save(&w.loaded_tensors(), dir.join(POLICY_WEIGHTS_FILE)).unwrap();
+        std::fs::write(dir.join(POLICY_CONFIG_FILE), serde_json::to_vec(&model).unwrap()).unwrap();
+        model
+    }
+
+    #[test]
+    fn toy_sali_finetuning_lowers_the_loss_and_trains_only_the_papers_parts() {
+        let tmp = tempfile::tempdir().unwrap();
+        let features = tmp.path().join("features.safetensors");
+        write_features(&features, D);
+        let init = tmp.path().join("duet");
+        let model = duet_dir(&init);
+        let (tree, encoder) = (tree(), encoder());
+        let cache = ImaginationCache::new();
+        let data = WorldData::from_dir(&world_dir()).unwrap();
+        let scans: Vec<String> = data.scans().map(str::to_owned).collect();
+        let source: Arc<dyn ObservationSource> = Arc::new(
+            RenderSource::from_world_dir(&world_dir(), &scans, PanoramaConfig { height: H }, ViewConfig::default())
+                .unwrap(),
+        );
+        let views = ViewConfig { width: encoder.config().width, height: encoder.config().height, vfov_degrees: 60.0 };
+        let inputs = SaliFinetuneInputs {
+            world: world_dir(),
+            features,
+            vocab: vocab(),
+            init: init.clone(),
+            imagination: ImaginationParts { tree: &tree, encoder: &encoder, views, cache: Some(&cache) },
+            source,
+        };
+        let cfg = SaliFinetuneConfig {
+            batch_size: 3,
+            iterations: 16,
+            lr: 3e-3,
+            train_paths: 1,
+            eval_every: 16,
+            val_episodes: 3,
+            ..SaliFinetuneConfig::small(TaskKind::R2r, model.clone())
+        };
+        let out = tmp.path().join("sali");
+        let report = finetune_sali(&inputs, &cfg, &Provenance::default(), Some(&out), false).unwrap();
+        let l = &report.losses;
+        assert_eq!(l.len(), 16);
+        let mean = |xs: &[f32]| xs.iter().sum::<f32>() / xs.len() as f32;
+        assert!(mean(&l[12..]) < 0.9 * mean(&l[..4]), "imitation loss {l:?}");
+        // One path's three instructions share their teacher trajectory: after the first epoch imagination is cached.
+        let stats = cache.stats();
+        assert!(stats.trees > 0 && stats.cache_hits > stats.trees, "{stats:?}");
+
+        // Only SALI's trained parts moved; everything else is the DUET checkpoint bit for bit.
+        let before = candle_core::safetensors::load(init.join(POLICY_WEIGHTS_FILE), &Device::Cpu).unwrap();
+        let after = candle_core::safetensors::load(out.join(POLICY_WEIGHTS_FILE), &Device::Cpu).unwrap();
+        let bits = |t: &candle_core::Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let mut moved = 0;
+        for (k, t) in &after {
+            let trained = SALI_TRAINED.iter().any(|p| k.starts_with(p));
+            match before.get(k) {
+                Some(b) if !trained => assert_eq!(bits(b), bits(t), "frozen `{k}` changed"),
+                Some(b) if bits(b) != bits(t) => moved += 1,
+                _ => {}
+            }
+        }
+        assert!(moved > 0 || report.best.iteration == 0, "nothing trained moved");
+        assert!(after.keys().any(|k| k.starts_with("imagination_fuse_linear.")));
+        SaliPolicy::from_safetensors(&out.join(POLICY_WEIGHTS_FILE), &model, SaliConfig::default(), &Device::Cpu)
+            .unwrap();
+        assert_eq!(load_manifest(&out.join(MANIFEST_FILE)).unwrap().model, "sali-r2r");
+
+        // A policy directory without weights is named.
+        let empty = tmp.path().join("empty");
+        duet_dir(&empty);
+        std::fs::remove_file(empty.join(POLICY_WEIGHTS_FILE)).unwrap();
+        let bad = SaliFinetuneInputs { init: empty, ..inputs };
+        let err =
+            finetune_sali(&bad, &SaliFinetuneConfig { iterations: 1, ..cfg }, &Provenance::default(), None, false)
+                .unwrap_err();
+        assert!(err.to_string().contains(POLICY_WEIGHTS_FILE), "{err}");
+    }
+}
