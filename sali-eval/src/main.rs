@@ -60,6 +60,16 @@ struct Common {
     /// Add the SALI paper's instruction subsets S1 (rooms only), S2 (objects only), S3 (rich).
     #[arg(long)]
     subsets: bool,
+    /// A baseline submission on the same instructions: also print the paired bootstrap 95 % interval of
+    /// `--submission` minus it for SR, SPL (and RGS, RGSPL), resampling whole paths.
+    #[arg(long)]
+    paired_with: Option<PathBuf>,
+    /// Bootstrap draws for `--paired-with`.
+    #[arg(long, default_value_t = 2000)]
+    resamples: usize,
+    /// Seed of the bootstrap draws.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
 }
 
 /// A flag taking one of `names` (listed in `--help`), parsed with the type's `FromStr`: the library's types carry no
@@ -113,6 +123,10 @@ fn run(cli: Cli) -> Result<(), EvalError> {
             .map_err(|e| EvalError::Format { path: path.clone(), message: e.to_string() })?;
         write_atomically(path, text.as_bytes())?;
     }
+    let paired = match &common.paired_with {
+        Some(baseline) => Some(paired_intervals(&files, baseline, &config, &report, &common)?),
+        None => None,
+    };
     let subsets = common.subsets.then(|| subset_summaries(&report, annotations));
     let mut stdout = std::io::stdout().lock();
     let out = if common.json {
@@ -130,7 +144,37 @@ fn run(cli: Cli) -> Result<(), EvalError> {
         let label = format!("{:?} {:?}", report.task, report.protocol).to_lowercase();
         results_table(&report, &label, subsets.as_deref())
     };
+    let out = match paired {
+        Some(p) if !common.json => format!("{out}{p}"),
+        _ => out,
+    };
     stdout.write_all(out.as_bytes()).map_err(|e| EvalError::Io { path: "<stdout>".into(), source: e })
+}
+
+/// `--paired-with`: the baseline scored the same way, and one line per metric of `submission − baseline`.
+fn paired_intervals(
+    files: &EvalFiles,
+    baseline: &Path,
+    config: &EvalConfig,
+    report: &sali_eval::Report,
+    common: &Common,
+) -> Result<String, EvalError> {
+    use sali_eval::bootstrap::{BootstrapConfig, Unit, paired_difference};
+    let base_files = EvalFiles { submission: baseline.to_path_buf(), ..files.clone() };
+    let base = EvalInputs::load(&base_files)?.evaluate(config)?;
+    let cfg = BootstrapConfig { resamples: common.resamples, confidence: 0.95, unit: Unit::Path, seed: common.seed };
+    let mut metrics: Vec<(&str, fn(&sali_eval::ItemScore) -> f64)> = vec![("SR", |s| s.success), ("SPL", |s| s.spl)];
+    if report.task == Task::Reverie {
+        metrics.push(("RGS", |s| s.rgs.unwrap_or(0.0)));
+        metrics.push(("RGSPL", |s| s.rgspl.unwrap_or(0.0)));
+    }
+    let mut out =
+        format!("\npaired with {} ({} draws over paths, seed {}):\n", baseline.display(), cfg.resamples, cfg.seed);
+    for (name, metric) in metrics {
+        let i = paired_difference(&base.items, &report.items, metric, &cfg)?;
+        out.push_str(&format!("  Δ{name} {:+.4}  95 % CI [{:+.4}, {:+.4}]\n", i.diff, i.lo, i.hi));
+    }
+    Ok(out)
 }
 
 /// The workspace's one atomic writer: an existing file is replaced whole or not at all.

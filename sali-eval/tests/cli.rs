@@ -255,3 +255,17 @@ fn per_item_file_is_replaced_whole_or_left_alone() {
     assert_eq!(out.status.code(), Some(2));
     assert_eq!(std::fs::read_to_string(&per_item).unwrap(), "previous results");
 }
+
+/// `--paired-with`: a submission against itself differs by exactly zero; a missing baseline is refused.
+#[test]
+fn paired_bootstrap_against_a_baseline() {
+    let sub = tiny().join("submission_r2r.json");
+    let out = r2r(&sub, &["--paired-with", p(&sub), "--resamples", "500"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("ΔSR +0.0000  95 % CI [+0.0000, +0.0000]"), "{text}");
+    assert!(text.contains("ΔSPL +0.0000"), "{text}");
+    let missing = tiny().join("no_such_submission.json");
+    let out = r2r(&sub, &["--paired-with", p(&missing)]);
+    refused(&out, &["no_such_submission.json"]);
+}
