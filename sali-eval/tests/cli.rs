@@ -267,5 +267,8 @@ fn paired_bootstrap_against_a_baseline() {
     assert!(text.contains("ΔSPL +0.0000"), "{text}");
     let missing = tiny().join("no_such_submission.json");
     let out = r2r(&sub, &["--paired-with", p(&missing)]);
-    refused(&out, &["no_such_submission.json"]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.lines().any(|l| l.starts_with("error: ") && l.contains("no_such_submission.json")), "{err}");
+    assert!(out.stdout.is_empty());
 }
