@@ -151,6 +151,9 @@ fn run(cli: Cli) -> Result<(), EvalError> {
     stdout.write_all(out.as_bytes()).map_err(|e| EvalError::Io { path: "<stdout>".into(), source: e })
 }
 
+/// One per-instruction number of a report.
+type ItemMetric = fn(&sali_eval::ItemScore) -> f64;
+
 /// `--paired-with`: the baseline scored the same way, and one line per metric of `submission − baseline`.
 fn paired_intervals(
     files: &EvalFiles,
@@ -163,7 +166,7 @@ fn paired_intervals(
     let base_files = EvalFiles { submission: baseline.to_path_buf(), ..files.clone() };
     let base = EvalInputs::load(&base_files)?.evaluate(config)?;
     let cfg = BootstrapConfig { resamples: common.resamples, confidence: 0.95, unit: Unit::Path, seed: common.seed };
-    let mut metrics: Vec<(&str, fn(&sali_eval::ItemScore) -> f64)> = vec![("SR", |s| s.success), ("SPL", |s| s.spl)];
+    let mut metrics: Vec<(&str, ItemMetric)> = vec![("SR", |s| s.success), ("SPL", |s| s.spl)];
     if report.task == Task::Reverie {
         metrics.push(("RGS", |s| s.rgs.unwrap_or(0.0)));
         metrics.push(("RGSPL", |s| s.rgspl.unwrap_or(0.0)));
