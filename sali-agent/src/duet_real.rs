@@ -10,8 +10,7 @@
 use std::path::Path;
 
 use candle_core::{Device, Tensor};
-use sali_graph::{PolicyInputs, StepPanorama};
-use sali_policy::{Config, GlocalTextPathNavCMT, TextContext, Weights};
+use sali_policy::{Config, GlocalTextPathNavCMT, Weights};
 use serde::Deserialize;
 
 use crate::agent::EpisodeResult;
@@ -19,10 +18,8 @@ use crate::episodes::{Episode, TaskKind};
 use crate::error::{AgentError, Result};
 use crate::features::FeatureSource;
 use crate::mattersim_world::{CandidateBuffer, MatterSimScans, MatterSimWorld, ObservedStep};
-use crate::navigator::{host_f32, navigation_inputs, panorama_inputs};
-use crate::rollout::{
-    EndRule, NavigationStep, Navigator, PanoramaStep, RealityOnly, RolloutConfig, StepObservation, run_rollout,
-};
+use crate::navigator::ModelNavigator;
+use crate::rollout::{EndRule, RealityOnly, RolloutConfig, run_rollout};
 use crate::rules::{Feedback, FeedbackRule};
 
 /// DUET's `max_instr_len` at test time: encodings are cut to it before the model sees them.
@@ -111,31 +108,17 @@ pub fn duet_env_order(episodes: &mut [EncodedEpisode], seed: u32) {
     crate::python_random::PythonRandom::new(seed).shuffle(episodes);
 }
 
-/// `GlocalTextPathNavCMT` over pre-encoded instructions (DUET's `_language_variable`: ids padded with 0, mask =
-/// the real tokens) and a [`FeatureSource`].
-#[derive(Debug)]
-pub struct EncodedNavigator<'a> {
-    model: &'a GlocalTextPathNavCMT,
-    features: &'a dyn FeatureSource,
-    text: TextContext,
-    with_objects: bool,
-}
-
-impl<'a> EncodedNavigator<'a> {
-    /// Mode `language` once for the batch; an encoding longer than the model's positions names the episode.
-    pub fn new(
+impl<'a> ModelNavigator<'a> {
+    /// `GlocalTextPathNavCMT` over pre-encoded instructions (DUET's `_language_variable`: ids padded with 0, mask =
+    /// the real tokens): mode `language` once for the batch; an encoding longer than the model's positions names the
+    /// episode.
+    pub fn from_encoded(
         model: &'a GlocalTextPathNavCMT,
         features: &'a dyn FeatureSource,
         episodes: &[&EncodedEpisode],
     ) -> Result<Self> {
+        Self::check_features(model.into(), features)?;
         let cfg = model.config();
-        if features.dim() != cfg.image_feat_size {
-            return Err(AgentError::Config(format!(
-                "feature width {} != the model's image_feat_size {}",
-                features.dim(),
-                cfg.image_feat_size
-            )));
-        }
         if let Some(e) = episodes.iter().find(|e| e.encoding.len() > cfg.max_position_embeddings) {
             return Err(AgentError::Config(format!(
                 "episode `{}`: {} tokens > the model's max_position_embeddings {}",
@@ -156,31 +139,7 @@ impl<'a> EncodedNavigator<'a> {
             &Tensor::from_vec(ids, (episodes.len(), lt), &dev)?,
             &Tensor::from_vec(masks, (episodes.len(), lt), &dev)?,
         )?;
-        Ok(Self { model, features, text, with_objects: cfg.has_objects() })
-    }
-}
-
-impl Navigator for EncodedNavigator<'_> {
-    fn panorama(&mut self, _t: usize, observations: &[StepObservation]) -> Result<PanoramaStep> {
-        let (inputs, object_ids) = panorama_inputs(self.features, observations, self.with_objects)?;
-        let out = self.model.forward_panorama(&inputs)?;
-        let view_lens = inputs.view_lens.to_vec1::<i64>()?.into_iter().map(|n| n as usize).collect();
-        let obj_lens = object_ids.iter().map(Vec::len).collect();
-        Ok(PanoramaStep {
-            panorama: StepPanorama { embeds: host_f32(&out.pano_embeds)?, view_lens, obj_lens },
-            object_ids,
-        })
-    }
-
-    fn navigation(&mut self, _t: usize, inputs: &PolicyInputs) -> Result<NavigationStep> {
-        let nav = self.model.forward_navigation(&self.text, &navigation_inputs(inputs, self.with_objects)?)?;
-        let probs = candle_nn::ops::softmax_last_dim(&nav.fused_logits)?;
-        Ok(NavigationStep {
-            fused_logits: host_f32(&nav.fused_logits)?,
-            fused_probs: host_f32(&probs)?,
-            obj_logits: nav.obj_logits.as_ref().map(host_f32).transpose()?,
-            gamma: None,
-        })
+        Ok(Self::with_text(model.into(), features, text))
     }
 }
 
@@ -277,7 +236,7 @@ pub fn run_duet(
     for chunk in episodes.chunks(config.batch_size) {
         let plain: Vec<Episode> = chunk.iter().map(|e| e.episode.clone()).collect();
         let mut world = MatterSimWorld::new(scans, &buffer, &plain)?;
-        let mut net = EncodedNavigator::new(model, features, &chunk.iter().collect::<Vec<_>>())?;
+        let mut net = ModelNavigator::from_encoded(model, features, &chunk.iter().collect::<Vec<_>>())?;
         let mut rule = FeedbackRule::new(Feedback::Argmax, vec![None; chunk.len()]);
         let records = run_rollout(&mut world, &mut net, &mut rule, &mut RealityOnly, &rollout)?;
         let mut observed: Vec<Vec<ObservedStep>> = vec![Vec::new(); chunk.len()];

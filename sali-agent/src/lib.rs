@@ -56,8 +56,8 @@ mod world;
 pub use agent::{Agent, AgentConfig, EpisodeResult, submission, submission_json};
 pub use controls::{RandomWalkConfig, random_walk, shuffle_instructions};
 pub use duet_real::{
-    DUET_MAX_INSTR_LEN, DuetRun, DuetRunConfig, EncodedEpisode, EncodedNavigator, duet_env_order, duet_submission_json,
-    load_duet_model, load_encoded_episodes, run_duet,
+    DUET_MAX_INSTR_LEN, DuetRun, DuetRunConfig, EncodedEpisode, duet_env_order, duet_submission_json, load_duet_model,
+    load_encoded_episodes, run_duet,
 };
 pub use episodes::{
     Episode, TaskKind, annotation_path, load_episodes, r2r_episodes, reverie_episodes, scoring_annotation_path,

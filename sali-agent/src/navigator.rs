@@ -198,6 +198,13 @@ impl<'a> ModelNavigator<'a> {
         instructions: &[&str],
     ) -> Result<Self> {
         let model = model.into();
+        Self::check_features(model, features)?;
+        let text = encode_instructions(model.duet(), tokenizer, instructions)?;
+        Ok(Self::with_text(model, features, text))
+    }
+
+    /// The features must be as wide as the model's `image_feat_size`.
+    pub(crate) fn check_features(model: Policy<'_>, features: &dyn FeatureSource) -> Result<()> {
         let cfg = model.duet().config();
         if features.dim() != cfg.image_feat_size {
             return Err(AgentError::Config(format!(
@@ -206,8 +213,12 @@ impl<'a> ModelNavigator<'a> {
                 cfg.image_feat_size
             )));
         }
-        let text = encode_instructions(model.duet(), tokenizer, instructions)?;
-        Ok(Self { model, features, text, with_objects: cfg.has_objects() })
+        Ok(())
+    }
+
+    /// Over instructions the caller encoded (mode `language` already run); the caller checked the features.
+    pub(crate) fn with_text(model: Policy<'a>, features: &'a dyn FeatureSource, text: TextContext) -> Self {
+        Self { model, features, text, with_objects: model.duet().config().has_objects() }
     }
 }
 
