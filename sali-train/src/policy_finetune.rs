@@ -12,8 +12,8 @@ use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use sali_agent::{
-    Agent, AgentConfig, EndRule, Episode, Feedback, FeedbackRule, FileFeatures, Goal, HistogramConfig, RealityOnly,
-    RolloutConfig, SimWorld, TaskKind, load_episodes, run_rollout,
+    Agent, AgentConfig, EndRule, Episode, Feedback, FeedbackRule, FileFeatures, Goal, HistogramConfig, Imagination,
+    Policy, RealityOnly, RolloutConfig, SimWorld, TaskKind, load_episodes, run_rollout,
 };
 use sali_eval::{Annotations, Connectivity, EvalConfig, Evaluator, ObjectVisibility, Protocol, Submission};
 use sali_policy::{BertTokenizer, Config, FeatureFile, GlocalTextPathNavCMT, Weights};
@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 use crate::checkpoint::{Manifest, Provenance, load_manifest, save_tensors};
 use crate::error::{Result, TrainError, io_err};
 use crate::optim::{AdamW, AdamWConfig, DecayOrder};
-use crate::policy_rollout::GradNavigator;
+use crate::policy_rollout::{GradNavigator, RolloutLoss};
 use crate::view_data::mix;
 use crate::view_training::{Log, MANIFEST_FILE, copy_vars, progress_bar};
 
@@ -416,7 +416,16 @@ pub fn finetune_policy(
         {
             let batch = next_batch(&mut train);
             let weight = if r == 0 { cfg.teacher_weight } else { 1.0 };
-            let (loss, og) = rollout_loss(&world, &model, &batch, feedback, weight, cfg, &rollout_cfg, it, r)?;
+            let spec = TrainingRollout {
+                model: (&model).into(),
+                feedback,
+                weight,
+                seed: cfg.seed,
+                feat_dropout: cfg.feat_dropout,
+                iteration: it,
+                rollout: r,
+            };
+            let RolloutLoss { nav: loss, og } = training_rollout(&world, &batch, spec, &rollout_cfg, &mut RealityOnly)?;
             parts[r] = loss.to_scalar::<f32>()?;
             let mut total = loss;
             if let Some(og) = og {
@@ -526,19 +535,28 @@ pub(crate) fn save_policy(dir: &Path, weights: &HashMap<String, Tensor>, model: 
     Ok(())
 }
 
-/// One training rollout of `batch` and its weighted losses (navigation, and OG for REVERIE).
-#[allow(clippy::too_many_arguments)]
-fn rollout_loss(
+/// How one training rollout runs: the network, the action rule's feedback, the loss weight, and what seeds its
+/// feature dropout.
+#[derive(Clone, Copy)]
+pub(crate) struct TrainingRollout<'a> {
+    pub model: Policy<'a>,
+    pub feedback: Feedback,
+    pub weight: f64,
+    pub seed: u64,
+    pub feat_dropout: f64,
+    pub iteration: usize,
+    pub rollout: usize,
+}
+
+/// One training rollout of `batch` with `imagination` between the memory update and navigation, and its weighted
+/// losses (navigation, and OG for REVERIE): DUET's and SALI's fine-tuning share it.
+pub(crate) fn training_rollout(
     world: &PolicyWorld,
-    model: &GlocalTextPathNavCMT,
     batch: &[Episode],
-    feedback: Feedback,
-    weight: f64,
-    cfg: &PolicyFinetuneConfig,
+    spec: TrainingRollout<'_>,
     rollout_cfg: &RolloutConfig,
-    iteration: usize,
-    rollout: usize,
-) -> Result<(Tensor, Option<Tensor>)> {
+    imagination: &mut dyn Imagination,
+) -> Result<RolloutLoss> {
     let mut sim = SimWorld::new(&world.connectivity, None, batch)?;
     let mut goals = Vec::with_capacity(batch.len());
     let mut targets = Vec::with_capacity(batch.len());
@@ -549,13 +567,13 @@ fn rollout_loss(
         goals.push(Some(Goal::new(graph, vp)?));
         targets.push((vp.to_owned(), ep.obj_id.clone()));
     }
-    let mut rule = FeedbackRule::new(feedback, goals);
+    let mut rule = FeedbackRule::new(spec.feedback, goals);
     let texts: Vec<&str> = batch.iter().map(|e| e.instruction.as_str()).collect();
-    let dropout_seed = mix(cfg.seed ^ 0xd409, (iteration as u64) << 1 | rollout as u64);
-    let mut net = GradNavigator::new(model, &world.tokenizer, &world.features, &texts, cfg.feat_dropout, dropout_seed)?;
-    let records = run_rollout(&mut sim, &mut net, &mut rule, &mut RealityOnly, rollout_cfg)?;
-    let loss = net.loss(&records, weight, &targets)?;
-    Ok((loss.nav, loss.og))
+    let dropout_seed = mix(spec.seed ^ 0xd409, (spec.iteration as u64) << 1 | spec.rollout as u64);
+    let mut net =
+        GradNavigator::new(spec.model, &world.tokenizer, &world.features, &texts, spec.feat_dropout, dropout_seed)?;
+    let records = run_rollout(&mut sim, &mut net, &mut rule, imagination, rollout_cfg)?;
+    net.loss(&records, spec.weight, &targets)
 }
 
 /// A model built on `weights` (navigation keys) for evaluation, on the fast inference backend.

@@ -21,8 +21,8 @@ use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use sali_agent::{
-    Agent, AgentConfig, EndRule, Episode, Feedback, FeedbackRule, Goal, ImaginationParts, MemoryMode, Policy,
-    RolloutConfig, SimWorld, TreeImagination, run_rollout,
+    Agent, AgentConfig, EndRule, Episode, Feedback, ImaginationParts, MemoryMode, Policy, RolloutConfig,
+    TreeImagination,
 };
 use sali_env::ObservationSource;
 use sali_eval::{EvalConfig, Evaluator, Protocol, Submission};
@@ -33,8 +33,10 @@ use serde::{Deserialize, Serialize};
 use crate::checkpoint::{Manifest, Provenance};
 use crate::error::{Result, TrainError};
 use crate::optim::{AdamW, AdamWConfig, DecayOrder};
-use crate::policy_finetune::{AgentValidation, POLICY_CONFIG_FILE, POLICY_WEIGHTS_FILE, PolicyWorld, save_policy};
-use crate::policy_rollout::GradNavigator;
+use crate::policy_finetune::{
+    AgentValidation, POLICY_CONFIG_FILE, POLICY_WEIGHTS_FILE, PolicyWorld, TrainingRollout, save_policy,
+    training_rollout,
+};
 use crate::view_data::mix;
 use crate::view_training::{Log, copy_vars, progress_bar};
 
@@ -318,7 +320,23 @@ pub fn finetune_sali(
             }
             let batch = &train[cursor..(cursor + cfg.batch_size).min(train.len())];
             cursor += cfg.batch_size;
-            let loss = rollout_loss(&world, &model, inputs, batch, feedback, weight, cfg, &rollout_cfg, it, r)?;
+            let spec = TrainingRollout {
+                model: Policy::Sali(&model),
+                feedback,
+                weight,
+                seed: cfg.seed,
+                feat_dropout: cfg.feat_dropout,
+                iteration: it,
+                rollout: r,
+            };
+            let mut imagine = TreeImagination::new(
+                inputs.imagination,
+                model.duet(),
+                inputs.source.clone(),
+                MemoryMode::Hybrid,
+                batch.len(),
+            )?;
+            let loss = training_rollout(&world, batch, spec, &rollout_cfg, &mut imagine)?.nav;
             parts[r] = loss.to_scalar::<f32>()?;
             losses.push(loss);
         }
@@ -391,38 +409,4 @@ pub fn finetune_sali(
         }
     }
     Ok(report)
-}
-
-/// One rollout of `batch` with imagination in the loop, and its weighted imitation loss.
-#[allow(clippy::too_many_arguments)]
-fn rollout_loss(
-    world: &PolicyWorld,
-    model: &SaliPolicy,
-    inputs: &SaliFinetuneInputs<'_>,
-    batch: &[Episode],
-    feedback: Feedback,
-    weight: f64,
-    cfg: &SaliFinetuneConfig,
-    rollout_cfg: &RolloutConfig,
-    iteration: usize,
-    rollout: usize,
-) -> Result<Tensor> {
-    let mut sim = SimWorld::new(&world.connectivity, None, batch)?;
-    let mut goals = Vec::with_capacity(batch.len());
-    let mut targets = Vec::with_capacity(batch.len());
-    for (i, ep) in batch.iter().enumerate() {
-        let vp =
-            ep.goal().ok_or_else(|| TrainError::Config(format!("{}: a training episode needs a goal", ep.instr_id)))?;
-        let graph = sim.graph(i).ok_or_else(|| TrainError::Config("batch slot".into()))?;
-        goals.push(Some(Goal::new(graph, vp)?));
-        targets.push((vp.to_owned(), ep.obj_id.clone()));
-    }
-    let mut rule = FeedbackRule::new(feedback, goals);
-    let texts: Vec<&str> = batch.iter().map(|e| e.instruction.as_str()).collect();
-    let dropout_seed = mix(cfg.seed ^ 0xd409, (iteration as u64) << 1 | rollout as u64);
-    let mut net = GradNavigator::new(model, &world.tokenizer, &world.features, &texts, cfg.feat_dropout, dropout_seed)?;
-    let mut imagine =
-        TreeImagination::new(inputs.imagination, model.duet(), inputs.source.clone(), MemoryMode::Hybrid, batch.len())?;
-    let records = run_rollout(&mut sim, &mut net, &mut rule, &mut imagine, rollout_cfg)?;
-    Ok(net.loss(&records, weight, &targets)?.nav)
 }
