@@ -6,16 +6,16 @@
 //! is imagined once however many rows walk past it, which changes the work, never a result.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use sali_agent::{ImaginationCache, TaskKind, load_episodes};
 use sali_eval::bootstrap::{BootstrapConfig, Unit, paired_difference};
 use sali_eval::report::JsonOutput;
-use sali_eval::{Annotations, Connectivity, EvalConfig, Evaluator, ObjectVisibility, Protocol, Report, Submission};
+use sali_eval::{Connectivity, EvalConfig, Evaluator, Protocol, Report, Submission};
 use serde::Serialize;
 
-use crate::eval_agent::{EvalContext, LoadedPolicy, RunImagination, RunSpec, run_episodes};
+use crate::eval_agent::{EvalContext, LoadedPolicy, RunImagination, RunSpec, run_episodes, scoring_inputs};
 use crate::imagination::{ImaginationFlags, ImaginationSettings, Memory, build_tree, load_kit};
 
 /// Flags of `cargo xtask ablate`.
@@ -350,21 +350,6 @@ pub fn run(args: &AblateArgs) -> anyhow::Result<()> {
 /// Rows whose trees are the same share a cache: M, the cap and the two switches decide the tree.
 fn tree_key(s: &ImaginationSettings) -> String {
     format!("M{} cap{} room{:?} wp{}", s.steps, s.max_imagined, s.room, s.waypoints_from_model)
-}
-
-fn scoring_inputs(
-    world: &Path,
-    task: TaskKind,
-    split: &str,
-) -> anyhow::Result<(Annotations, Option<ObjectVisibility>)> {
-    let ann_path = sali_agent::scoring_annotation_path(world, task, split);
-    Ok(match task {
-        TaskKind::R2r => (Annotations::load_r2r(&[&ann_path])?, None),
-        TaskKind::Reverie => (
-            Annotations::load_reverie(&[&ann_path])?,
-            Some(ObjectVisibility::load(&world.join("reverie/BBoxes.json"))?),
-        ),
-    })
 }
 
 fn markdown(

@@ -278,14 +278,7 @@ fn score(
     write(&a.out.join(format!("{stem}_records.json")), &serde_json::to_string(results)?)?;
 
     // Score the file as written, as `sali-eval` on its own would.
-    let ann_path = sali_agent::scoring_annotation_path(a.world, a.task, a.split);
-    let (mut ann, vis) = match a.task {
-        TaskKind::R2r => (Annotations::load_r2r(&[&ann_path])?, None),
-        TaskKind::Reverie => (
-            Annotations::load_reverie(&[&ann_path])?,
-            Some(ObjectVisibility::load(&a.world.join("reverie/BBoxes.json"))?),
-        ),
-    };
+    let (mut ann, vis) = scoring_inputs(a.world, a.task, a.split)?;
     // A run of the split's first N episodes is scored on those.
     let ran: std::collections::HashSet<&str> = results.iter().map(|r| r.instr_id.as_str()).collect();
     ann.retain_ids(|id| ran.contains(id));
@@ -353,4 +346,20 @@ impl LoadedPolicy {
             Self::Sali(s) => s.as_ref().into(),
         }
     }
+}
+
+/// What a split is scored against: its annotations (the test split's goal copy) and, for REVERIE, the visibility.
+pub(crate) fn scoring_inputs(
+    world: &Path,
+    task: TaskKind,
+    split: &str,
+) -> anyhow::Result<(Annotations, Option<ObjectVisibility>)> {
+    let ann_path = sali_agent::scoring_annotation_path(world, task, split);
+    Ok(match task {
+        TaskKind::R2r => (Annotations::load_r2r(&[&ann_path])?, None),
+        TaskKind::Reverie => (
+            Annotations::load_reverie(&[&ann_path])?,
+            Some(ObjectVisibility::load(&world.join("reverie/BBoxes.json"))?),
+        ),
+    })
 }
