@@ -6,6 +6,7 @@
 //! every input that the serde reader would refuse, which then parses the file again and reports the error with its
 //! position; so both readers give the same [`Submission`] or the same error.
 
+use crate::json_cursor::Cursor;
 use crate::submission::{Prediction, Submission, SubmissionFormat, python_str};
 
 /// One step element: a viewpoint id or a number (its value unread).
@@ -27,29 +28,29 @@ struct Item<'a> {
 /// The submission in `bytes`, or `None` where the serde reader must decide.
 pub(crate) fn fast_submission(bytes: &[u8], format: SubmissionFormat) -> Option<Submission> {
     let text = std::str::from_utf8(bytes).ok()?;
-    let mut r = Reader { s: text, b: bytes, i: 0 };
+    let mut r = Reader { c: Cursor::new(text) };
     let mut elems: Vec<Elem<'_>> = Vec::with_capacity(bytes.len() / 16);
     let mut step_ends: Vec<usize> = Vec::with_capacity(bytes.len() / 48);
     let mut items: Vec<Item<'_>> = Vec::with_capacity(bytes.len() / 256);
     let (mut has_numeric, mut has_strings) = (false, false);
-    r.ws();
-    r.eat(b'[')?;
-    r.ws();
-    if r.peek() == Some(b']') {
-        r.i += 1;
+    r.c.ws();
+    r.c.eat(b'[')?;
+    r.c.ws();
+    if r.c.peek() == Some(b']') {
+        r.c.i += 1;
     } else {
         loop {
             items.push(r.item(&mut elems, &mut step_ends, &mut has_numeric, &mut has_strings)?);
-            r.ws();
-            match r.next()? {
-                b',' => r.ws(),
+            r.c.ws();
+            match r.c.next()? {
+                b',' => r.c.ws(),
                 b']' => break,
                 _ => return None,
             }
         }
     }
-    r.ws();
-    if r.i != bytes.len() {
+    r.c.ws();
+    if !r.c.at_end() {
         return None;
     }
     let format = match format {
@@ -90,99 +91,30 @@ pub(crate) fn fast_submission(bytes: &[u8], format: SubmissionFormat) -> Option<
     Some(Submission { predictions })
 }
 
+/// The submission grammar over the shared [`Cursor`].
 struct Reader<'a> {
-    s: &'a str,
-    b: &'a [u8],
-    i: usize,
+    c: Cursor<'a>,
 }
 
 impl<'a> Reader<'a> {
-    fn peek(&self) -> Option<u8> {
-        self.b.get(self.i).copied()
-    }
-
-    fn next(&mut self) -> Option<u8> {
-        let c = self.peek()?;
-        self.i += 1;
-        Some(c)
-    }
-
-    fn eat(&mut self, c: u8) -> Option<()> {
-        (self.next()? == c).then_some(())
-    }
-
-    fn ws(&mut self) {
-        while matches!(self.peek(), Some(b' ' | b'\n' | b'\r' | b'\t')) {
-            self.i += 1;
-        }
-    }
-
-    /// A string without escapes or control characters (the text is valid UTF-8, and `"` is a character boundary).
-    fn string(&mut self) -> Option<&'a str> {
-        self.eat(b'"')?;
-        let start = self.i;
-        let len = self.b[start..].iter().position(|&c| c == b'"' || c == b'\\' || c < 0x20)?;
-        self.i = start + len;
-        self.eat(b'"')?;
-        self.s.get(start..start + len)
-    }
-
-    /// A JSON number, `-?(0|[1-9][0-9]*)(\.[0-9]+)?([eE][+-]?[0-9]+)?`, small enough that serde_json converts it
-    /// without overflow (at most 40 digits and an exponent below 250 in magnitude); anything else is declined.
+    /// A number, checked but not converted; one serde_json might overflow on is declined.
     fn number(&mut self) -> Option<()> {
-        let digits = |r: &mut Self| {
-            let s = r.i;
-            while r.peek().is_some_and(|c| c.is_ascii_digit()) {
-                r.i += 1;
-            }
-            r.i - s
-        };
-        if self.peek() == Some(b'-') {
-            self.i += 1;
-        }
-        let mut count = if self.peek() == Some(b'0') {
-            self.i += 1;
-            1
-        } else {
-            match digits(self) {
-                0 => return None,
-                n => n,
-            }
-        };
-        if self.peek() == Some(b'.') {
-            self.i += 1;
-            match digits(self) {
-                0 => return None,
-                n => count += n,
-            }
-        }
-        if matches!(self.peek(), Some(b'e' | b'E')) {
-            self.i += 1;
-            if matches!(self.peek(), Some(b'+' | b'-')) {
-                self.i += 1;
-            }
-            let start = self.i;
-            if !(1..=3).contains(&digits(self)) || self.s[start..self.i].parse::<u32>().ok()? >= 250 {
-                return None;
-            }
-        }
-        (count <= 40).then_some(())
+        self.c.number()?.within_serde_range().then_some(())
     }
 
     /// A scalar value (a string without escapes, a number, `true`, `false` or `null`), as its JSON text.
     fn scalar(&mut self) -> Option<&'a str> {
-        let start = self.i;
-        match self.peek()? {
+        let start = self.c.i;
+        match self.c.peek()? {
             b'"' => {
-                self.string()?;
+                self.c.string()?;
             }
             b't' | b'f' | b'n' => {
-                let word = [&b"true"[..], b"false", b"null"].into_iter().find(|w| self.b[self.i..].starts_with(w))?;
-                self.i += word.len();
+                self.c.keyword()?;
             }
             _ => self.number()?,
         }
-        Some(&self.s[start..self.i])
+        Some(&self.c.text()[start..self.c.i])
     }
 
     fn item(
@@ -192,17 +124,17 @@ impl<'a> Reader<'a> {
         has_numeric: &mut bool,
         has_strings: &mut bool,
     ) -> Option<Item<'a>> {
-        self.eat(b'{')?;
+        self.c.eat(b'{')?;
         let (mut instr_id, mut trajectory, mut pred_obj_id, mut pred_objid) = (None, None, None, None);
         loop {
-            self.ws();
-            let key = self.string()?;
-            self.ws();
-            self.eat(b':')?;
-            self.ws();
+            self.c.ws();
+            let key = self.c.string()?;
+            self.c.ws();
+            self.c.eat(b':')?;
+            self.c.ws();
             // A repeated key is declined: serde refuses it.
             match key {
-                "instr_id" if instr_id.is_none() => instr_id = Some(self.string()?),
+                "instr_id" if instr_id.is_none() => instr_id = Some(self.c.string()?),
                 "trajectory" if trajectory.is_none() => {
                     let first = step_ends.len();
                     self.trajectory(elems, step_ends, has_numeric, has_strings)?;
@@ -212,8 +144,8 @@ impl<'a> Reader<'a> {
                 "pred_objid" if pred_objid.is_none() => pred_objid = Some(self.scalar()?),
                 _ => return None,
             }
-            self.ws();
-            match self.next()? {
+            self.c.ws();
+            match self.c.next()? {
                 b',' => {}
                 b'}' => break,
                 _ => return None,
@@ -230,29 +162,29 @@ impl<'a> Reader<'a> {
         has_numeric: &mut bool,
         has_strings: &mut bool,
     ) -> Option<()> {
-        self.eat(b'[')?;
-        self.ws();
-        if self.peek() == Some(b']') {
-            self.i += 1;
+        self.c.eat(b'[')?;
+        self.c.ws();
+        if self.c.peek() == Some(b']') {
+            self.c.i += 1;
             return Some(());
         }
         loop {
-            self.eat(b'[')?;
+            self.c.eat(b'[')?;
             let start = elems.len();
-            self.ws();
-            if self.peek() == Some(b']') {
-                self.i += 1;
+            self.c.ws();
+            if self.c.peek() == Some(b']') {
+                self.c.i += 1;
             } else {
                 loop {
-                    let e = if self.peek()? == b'"' {
-                        Elem::Str(self.string()?)
+                    let e = if self.c.peek()? == b'"' {
+                        Elem::Str(self.c.string()?)
                     } else {
                         self.number().map(|()| Elem::Num)?
                     };
                     elems.push(e);
-                    self.ws();
-                    match self.next()? {
-                        b',' => self.ws(),
+                    self.c.ws();
+                    match self.c.next()? {
+                        b',' => self.c.ws(),
                         b']' => break,
                         _ => return None,
                     }
@@ -268,9 +200,9 @@ impl<'a> Reader<'a> {
                 _ => return None,
             }
             step_ends.push(elems.len());
-            self.ws();
-            match self.next()? {
-                b',' => self.ws(),
+            self.c.ws();
+            match self.c.next()? {
+                b',' => self.c.ws(),
                 b']' => return Some(()),
                 _ => return None,
             }

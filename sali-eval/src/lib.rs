@@ -31,6 +31,7 @@ pub mod connectivity;
 mod error;
 mod fast_submission;
 pub mod inputs;
+mod json_cursor;
 pub mod metrics;
 pub mod numpy;
 pub mod report;

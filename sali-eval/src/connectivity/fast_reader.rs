@@ -5,6 +5,7 @@
 //! which the serde fallback then reads or refuses with the error's position.
 
 use super::records::GraphRecord;
+use crate::json_cursor::Cursor;
 
 /// A record as the fast reader reads it: the id borrowed from the file, `visible` and `height` skipped.
 pub(super) struct FastRecord<'a> {
@@ -40,31 +41,31 @@ pub(super) fn fast_graph_records(b: &[u8]) -> Option<Vec<FastRecord<'_>>> {
 }
 
 fn read_records(b: &[u8], full_pose: bool) -> Option<Vec<FastRecord<'_>>> {
-    let mut r = Reader { b, i: 0, full_pose, row_len: 0 };
+    let mut r = Reader { c: Cursor::new(std::str::from_utf8(b).ok()?), full_pose, row_len: 0 };
     let mut out = Vec::new();
-    r.ws();
-    r.eat(b'[')?;
-    r.ws();
-    if r.peek() == Some(b']') {
-        r.i += 1;
+    r.c.ws();
+    r.c.eat(b'[')?;
+    r.c.ws();
+    if r.c.peek() == Some(b']') {
+        r.c.i += 1;
     } else {
         loop {
             out.push(r.record()?);
-            r.ws();
-            match r.next()? {
-                b',' => r.ws(),
+            r.c.ws();
+            match r.c.next()? {
+                b',' => r.c.ws(),
                 b']' => break,
                 _ => return None,
             }
         }
     }
-    r.ws();
-    (r.i == b.len()).then_some(out)
+    r.c.ws();
+    r.c.at_end().then_some(out)
 }
 
+/// The connectivity grammar over the shared [`Cursor`].
 struct Reader<'a> {
-    b: &'a [u8],
-    i: usize,
+    c: Cursor<'a>,
     /// Convert every pose entry, not only the translation (3, 7, 11).
     full_pose: bool,
     /// Length of the last `unobstructed` list: every row of the matrix has the same, so it sizes the next one.
@@ -72,106 +73,30 @@ struct Reader<'a> {
 }
 
 impl<'a> Reader<'a> {
-    fn peek(&self) -> Option<u8> {
-        self.b.get(self.i).copied()
-    }
-
-    fn next(&mut self) -> Option<u8> {
-        let c = self.peek()?;
-        self.i += 1;
-        Some(c)
-    }
-
-    fn eat(&mut self, c: u8) -> Option<()> {
-        (self.next()? == c).then_some(())
-    }
-
-    fn ws(&mut self) {
-        while self.peek().is_some_and(|c| c.is_ascii_whitespace()) {
-            self.i += 1;
-        }
-    }
-
-    fn string(&mut self) -> Option<&'a str> {
-        self.eat(b'"')?;
-        let start = self.i;
-        let len = self.b[start..].iter().position(|&c| c == b'"' || c == b'\\' || c < 0x20)?;
-        self.i = start + len;
-        self.eat(b'"')?;
-        std::str::from_utf8(&self.b[start..start + len]).ok()
-    }
-
-    fn boolean(&mut self) -> Option<bool> {
-        if self.b[self.i..].starts_with(b"true") {
-            self.i += 4;
-            Some(true)
-        } else if self.b[self.i..].starts_with(b"false") {
-            self.i += 5;
-            Some(false)
-        } else {
-            None
-        }
-    }
-
-    /// A JSON number: `-?(0|[1-9][0-9]*)(\.[0-9]+)?([eE][+-]?[0-9]+)?`.
+    /// A JSON number's value; a non-finite one is declined (serde_json refuses it).
     fn number(&mut self) -> Option<f64> {
-        self.number_text()?.parse().ok()
-    }
-
-    /// The text of a JSON number, checked against the grammar.
-    fn number_text(&mut self) -> Option<&'a str> {
-        let start = self.i;
-        let digits = |r: &mut Self| {
-            let s = r.i;
-            while r.peek().is_some_and(|c| c.is_ascii_digit()) {
-                r.i += 1;
-            }
-            r.i > s
-        };
-        if self.peek() == Some(b'-') {
-            self.i += 1;
-        }
-        if self.peek() == Some(b'0') {
-            self.i += 1;
-        } else if !digits(self) {
-            return None;
-        }
-        if self.peek() == Some(b'.') {
-            self.i += 1;
-            if !digits(self) {
-                return None;
-            }
-        }
-        if matches!(self.peek(), Some(b'e' | b'E')) {
-            self.i += 1;
-            if matches!(self.peek(), Some(b'+' | b'-')) {
-                self.i += 1;
-            }
-            if !digits(self) {
-                return None;
-            }
-        }
-        std::str::from_utf8(&self.b[start..self.i]).ok()
+        self.c.number()?.to_f64()
     }
 
     /// `[x0, ..., x15]`: a pose, converting the entries the caller reads.
     fn pose(&mut self) -> Option<[f64; 16]> {
         let mut pose = [0.0; 16];
         let mut k = 0;
-        self.eat(b'[')?;
+        self.c.eat(b'[')?;
         loop {
-            self.ws();
+            self.c.ws();
             if k == 16 {
                 return None;
             }
             if self.full_pose || matches!(k, 3 | 7 | 11) {
                 pose[k] = self.number()?;
-            } else {
-                self.number_text()?;
+            } else if !self.c.number()?.within_serde_range() {
+                // Unconverted, but serde converts it: one that might overflow is serde's to judge.
+                return None;
             }
             k += 1;
-            self.ws();
-            match self.next()? {
+            self.c.ws();
+            match self.c.next()? {
                 b',' => {}
                 b']' => break,
                 _ => return None,
@@ -182,8 +107,8 @@ impl<'a> Reader<'a> {
 
     /// `[true, false, ...]`, each value handed to `each`: the hot loop of the reader, on raw bytes.
     fn bools(&mut self, mut each: impl FnMut(bool)) -> Option<()> {
-        let b = self.b;
-        let mut i = self.i;
+        let b = self.c.bytes();
+        let mut i = self.c.i;
         if b.get(i) != Some(&b'[') {
             return None;
         }
@@ -196,7 +121,7 @@ impl<'a> Reader<'a> {
         };
         i = skip(i);
         if b.get(i) == Some(&b']') {
-            self.i = i + 1;
+            self.c.i = i + 1;
             return Some(());
         }
         loop {
@@ -215,7 +140,7 @@ impl<'a> Reader<'a> {
             match b.get(i)? {
                 b',' => i = skip(i + 1),
                 b']' => {
-                    self.i = i + 1;
+                    self.c.i = i + 1;
                     return Some(());
                 }
                 _ => return None,
@@ -224,19 +149,20 @@ impl<'a> Reader<'a> {
     }
 
     fn record(&mut self) -> Option<FastRecord<'a>> {
-        self.eat(b'{')?;
+        self.c.eat(b'{')?;
         let (mut image_id, mut pose, mut included, mut unobstructed) = (None, None, None, None);
         loop {
-            self.ws();
-            let key = self.string()?;
-            self.ws();
-            self.eat(b':')?;
-            self.ws();
+            self.c.ws();
+            let key = self.c.string()?;
+            self.c.ws();
+            self.c.eat(b':')?;
+            self.c.ws();
+            // A repeated key the serde record declares is declined: serde refuses it.
             match key {
-                "image_id" => image_id = Some(self.string()?),
-                "pose" => pose = Some(self.pose()?),
-                "included" => included = Some(self.boolean()?),
-                "unobstructed" => {
+                "image_id" if image_id.is_none() => image_id = Some(self.c.string()?),
+                "pose" if pose.is_none() => pose = Some(self.pose()?),
+                "included" if included.is_none() => included = Some(self.c.boolean()?),
+                "unobstructed" if unobstructed.is_none() => {
                     let mut flags = Vec::with_capacity(self.row_len);
                     self.bools(|v| flags.push(v))?;
                     self.row_len = flags.len();
@@ -248,8 +174,8 @@ impl<'a> Reader<'a> {
                 }
                 _ => return None,
             }
-            self.ws();
-            match self.next()? {
+            self.c.ws();
+            match self.c.next()? {
                 b',' => {}
                 b'}' => break,
                 _ => return None,

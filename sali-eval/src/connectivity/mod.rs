@@ -136,6 +136,25 @@ mod tests {
         ] {
             assert!(fast_records(other.as_bytes()).is_none(), "{other}");
         }
+        // What serde refuses, the fast reader declines rather than reads: a form feed (not JSON whitespace), a
+        // repeated key of the record, a number past f64's range (also where the graph leaves it unconverted).
+        let record = |pose0: &str, tail: &str| {
+            format!(
+                r#"[{{"image_id": "a", "pose": [{pose0}, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1],
+                "included": true, "visible": [true], "unobstructed": [false], "height": 1{tail}}}]"#
+            )
+        };
+        for refused in [
+            format!("{}{}", '\u{c}', record("1", "")),
+            record("1", r#", "included": false"#),
+            record("1", r#", "unobstructed": [true]"#),
+            record("1e400", ""),
+        ] {
+            assert!(serde_records(Path::new("x.json"), refused.as_bytes()).is_err(), "serde refuses {refused}");
+            assert!(fast_records(refused.as_bytes()).is_none(), "{refused}");
+            assert!(super::fast_reader::fast_graph_records(refused.as_bytes()).is_none(), "{refused}");
+        }
+        assert!(fast_records(record("1", "").as_bytes()).is_some(), "the same record without them is read");
     }
 
     /// A file the fast reader declines (an escaped id, no `visible` or `height`) still loads through serde, and its
