@@ -410,11 +410,10 @@ impl PolicyData {
         self.collate(task, &episodes, &mut rng)
     }
 
-    /// Fixed batches of `task` over the first `max_episodes` episodes in order (validation), each sample's random
-    /// choices seeded by the data seed.
+    /// Fixed batches of `task` over `max_episodes` episodes spread evenly over the split, in order (validation),
+    /// each sample's random choices seeded by the data seed.
     pub fn fixed_batches(&self, task: Task, max_episodes: usize) -> Result<Vec<PretrainBatch>> {
-        let n = self.episodes.len().min(max_episodes);
-        let all: Vec<usize> = (0..n).collect();
+        let all = crate::policy_finetune::spread_episodes((0..self.episodes.len()).collect(), max_episodes);
         let mut rng = ChaCha8Rng::seed_from_u64(mix(self.seed, u64::MAX - task_code(task)));
         all.chunks(self.cfg.batch_size).map(|chunk| self.collate(task, chunk, &mut rng)).collect()
     }

@@ -66,7 +66,7 @@ pub struct PolicyFinetuneConfig {
     pub max_seconds: Option<f64>,
     /// The validation split (its SR + SPL picks the best checkpoint).
     pub val_split: String,
-    /// Validation episodes (the first ones of the split; 0 = all).
+    /// Validation episodes, spread evenly over the split so every house counts ([`spread_episodes`]; 0 = all).
     pub val_episodes: usize,
     /// Splits the best checkpoint is scored on at the end, in full (written into the manifest as `<split>_sr`, …).
     pub report_splits: Vec<String>,
@@ -311,6 +311,22 @@ impl PolicyWorld {
     }
 }
 
+/// `n` of `episodes` spread evenly over the list (every `len / n`-th, order kept; all when `n ≥ len`).
+///
+/// A split's episodes come house by house, so its first `n` would validate on a few houses: a noisy selection.
+pub fn spread_episodes<T>(episodes: Vec<T>, n: usize) -> Vec<T> {
+    let len = episodes.len();
+    if n >= len {
+        return episodes;
+    }
+    let keep: Vec<bool> = {
+        let mut keep = vec![false; len];
+        (0..n).for_each(|k| keep[k * len / n] = true);
+        keep
+    };
+    episodes.into_iter().zip(keep).filter_map(|(e, k)| k.then_some(e)).collect()
+}
+
 /// Fine-tune DUET's navigation policy on the world's train split with DAgger, keeping the checkpoint with the
 /// best SR + SPL on `cfg.val_split`.
 ///
@@ -332,7 +348,7 @@ pub fn finetune_policy(
     let mut val = world.episodes(&cfg.val_split)?;
     let val_annotations = world.annotations(&cfg.val_split)?;
     if cfg.val_episodes > 0 {
-        val.truncate(cfg.val_episodes);
+        val = spread_episodes(val, cfg.val_episodes);
     }
 
     let init: HashMap<String, Tensor> = match &inputs.init {

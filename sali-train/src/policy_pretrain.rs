@@ -53,7 +53,7 @@ pub struct PolicyPretrainConfig {
     pub eval_every: usize,
     /// The validation split (its SAP accuracy picks the best checkpoint).
     pub val_split: String,
-    /// Validation episodes (the first ones of the split).
+    /// Validation episodes, spread evenly over the split (as fine-tuning's).
     pub val_episodes: usize,
     /// Training episodes of the fixed probe batches each task's loss is measured on before and after training.
     pub probe_episodes: usize,

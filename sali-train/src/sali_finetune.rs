@@ -234,8 +234,8 @@ pub fn finetune_sali(
     let world = PolicyWorld::open(&inputs.world, &inputs.features, &inputs.vocab, cfg.task)?;
     world.features.file().ensure_feature_size(cfg.model.image_feat_size)?;
     let mut train = path_subset(world.episodes("train")?, cfg.train_paths);
-    let mut val = world.episodes(&cfg.val_split)?;
-    val.truncate(cfg.val_episodes.max(1));
+    let val = world.episodes(&cfg.val_split)?;
+    let val = crate::policy_finetune::spread_episodes(val, cfg.val_episodes.max(1));
     let val_annotations = world.annotations(&cfg.val_split)?;
     let sali = SaliConfig { gamma: cfg.gamma() };
 

@@ -12,7 +12,7 @@ use sali_policy::GlocalTextPathNavCMT;
 use sali_train::{
     MANIFEST_FILE, POLICY_CONFIG_FILE, POLICY_WEIGHTS_FILE, PolicyFinetuneConfig, PolicyFinetuneInputs,
     PolicyFinetuneReport, PolicyPretrainConfig, PolicyPretrainInputs, Provenance, TrainError, finetune_policy,
-    load_manifest, load_pretrained, navigation_model, pretrain_policy,
+    load_manifest, load_pretrained, navigation_model, pretrain_policy, spread_episodes,
 };
 
 struct Fixture {
@@ -319,4 +319,18 @@ mod sali_finetuning {
                 .unwrap_err();
         assert!(err.to_string().contains(POLICY_WEIGHTS_FILE), "{err}");
     }
+}
+
+/// Validation subsets reach every part of the split (it is ordered house by house), keep its order and size.
+#[test]
+fn validation_subsets_spread_over_the_split() {
+    let split: Vec<usize> = (0..10).collect();
+    assert_eq!(spread_episodes(split.clone(), 4), vec![0, 2, 5, 7]);
+    assert_eq!(spread_episodes(split.clone(), 1), vec![0]);
+    assert_eq!(spread_episodes(split.clone(), 10), split);
+    assert_eq!(spread_episodes(split.clone(), 25), split);
+    let picked = spread_episodes((0..561).collect::<Vec<usize>>(), 200);
+    assert_eq!(picked.len(), 200);
+    assert!(picked.windows(2).all(|w| w[0] < w[1] && w[1] - w[0] <= 3), "evenly strided");
+    assert!(*picked.last().unwrap() >= 557, "reaches the split's last houses");
 }

@@ -89,7 +89,7 @@ pub struct SaliArgs {
     /// The split whose SR + SPL picks the best checkpoint.
     #[arg(long, default_value = "val_unseen")]
     pub val_split: String,
-    /// Validation episodes (the split's first ones).
+    /// Validation episodes, spread evenly over the split.
     #[arg(long, default_value_t = 24)]
     pub val_episodes: usize,
     /// The tokenizer's vocabulary.
@@ -141,7 +141,7 @@ pub struct PolicyArgs {
     /// The split whose SR + SPL picks the best checkpoint.
     #[arg(long, default_value = "val_unseen")]
     pub val_split: String,
-    /// Validation episodes (the split's first ones; 0 = all).
+    /// Validation episodes, spread evenly over the split (0 = all).
     #[arg(long, default_value_t = 200)]
     pub val_episodes: usize,
     /// Splits the best checkpoint is scored on in full at the end.
@@ -230,6 +230,12 @@ pub struct PolicyPretrainArgs {
     /// Validate (SAP accuracy) every this many steps.
     #[arg(long, default_value_t = 250)]
     pub eval_every: usize,
+    /// Samples per batch (default: the small config's 16).
+    #[arg(long)]
+    pub batch: Option<usize>,
+    /// Peak learning rate after warm-up (default: the small config's 3e-4).
+    #[arg(long)]
+    pub lr: Option<f64>,
     /// The split whose SAP accuracy picks the best checkpoint.
     #[arg(long, default_value = "val_unseen")]
     pub val_split: String,
@@ -421,9 +427,13 @@ fn policy_pretrain(args: &PolicyPretrainArgs) -> anyhow::Result<()> {
     let inputs =
         PolicyPretrainInputs { world: args.world.clone(), features: args.features.clone(), vocab: args.vocab.clone() };
     let base = PolicyPretrainConfig::for_inputs(task, &inputs).context("sizing the model to the inputs")?;
+    let data =
+        sali_train::PolicyDataConfig { batch_size: args.batch.unwrap_or(base.data.batch_size), ..base.data.clone() };
     let cfg = PolicyPretrainConfig {
         steps: args.steps,
         warmup_steps: args.steps / 10,
+        lr: args.lr.unwrap_or(base.lr),
+        data,
         seed: args.seed,
         eval_every: args.eval_every,
         val_split: args.val_split.clone(),
