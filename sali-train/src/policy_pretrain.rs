@@ -217,6 +217,9 @@ pub struct SapValidation {
     pub accuracy: f32,
     /// Mean SAP loss.
     pub loss: f32,
+    /// Accuracy when every sample reads another sample's instruction (texts rotated by one within each batch):
+    /// `accuracy` minus this is what the model takes from the language.
+    pub accuracy_other_text: f32,
 }
 
 /// What a run produced.
@@ -237,25 +240,51 @@ pub struct PolicyPretrainReport {
 }
 
 /// SAP accuracy (fused logits vs the global label) and mean loss over fixed batches.
-fn validate_sap(model: &GlocalTextPathCmtPreTraining, batches: &[PretrainBatch]) -> Result<(f32, f32)> {
-    let (mut correct, mut labelled, mut loss, mut n) = (0usize, 0usize, 0f64, 0usize);
+fn validate_sap(model: &GlocalTextPathCmtPreTraining, batches: &[PretrainBatch]) -> Result<SapScore> {
+    let (mut correct, mut correct_other, mut labelled, mut loss, mut n) = (0usize, 0usize, 0usize, 0f64, 0usize);
     for b in batches {
-        let out = model.forward(b)?;
         let TaskLabels::Sap { global_act_labels, .. } = &b.labels else {
             return Err(TrainError::Config("validation batches must be SAP batches".into()));
         };
-        let fused = out.tensors.get("sap_fused_logits").ok_or_else(|| TrainError::Config("no SAP logits".into()))?;
-        let argmax: Vec<u32> = fused.argmax(1)?.to_vec1()?;
-        for (&a, &l) in argmax.iter().zip(global_act_labels) {
-            if l != IGNORE_INDEX {
-                labelled += 1;
-                correct += usize::from(i64::from(a) == l);
-            }
-        }
+        let out = model.forward(b)?;
+        let hits = |logits: Option<&Tensor>| -> Result<usize> {
+            let fused = logits.ok_or_else(|| TrainError::Config("no SAP logits".into()))?;
+            let argmax: Vec<u32> = fused.argmax(1)?.to_vec1()?;
+            Ok(argmax.iter().zip(global_act_labels).filter(|&(&a, &l)| l != IGNORE_INDEX && i64::from(a) == l).count())
+        };
+        correct += hits(out.tensors.get("sap_fused_logits"))?;
+        let other = model.forward(&with_other_texts(b)?)?;
+        correct_other += hits(other.tensors.get("sap_fused_logits"))?;
+        labelled += global_act_labels.iter().filter(|&&l| l != IGNORE_INDEX).count();
         loss += f64::from(out.loss.to_scalar::<f32>()?) * b.batch() as f64;
         n += b.batch();
     }
-    Ok((correct as f32 / labelled.max(1) as f32, (loss / n.max(1) as f64) as f32))
+    let frac = |c: usize| c as f32 / labelled.max(1) as f32;
+    Ok(SapScore {
+        accuracy: frac(correct),
+        loss: (loss / n.max(1) as f64) as f32,
+        accuracy_other_text: frac(correct_other),
+    })
+}
+
+/// What one SAP validation measured.
+struct SapScore {
+    accuracy: f32,
+    loss: f32,
+    accuracy_other_text: f32,
+}
+
+/// `b` with each sample's instruction replaced by the next sample's (the last reads the first's); a batch of one
+/// keeps its own (nothing to swap with).
+fn with_other_texts(b: &PretrainBatch) -> Result<PretrainBatch> {
+    let n = b.batch();
+    if n < 2 {
+        return Ok(b.clone());
+    }
+    let rotated = Tensor::cat(&[b.txt_ids.narrow(0, 1, n - 1)?, b.txt_ids.narrow(0, 0, 1)?], 0)?;
+    let mut lens = b.txt_lens.clone();
+    lens.rotate_left(1);
+    Ok(PretrainBatch { txt_ids: rotated, txt_lens: lens, ..b.clone() })
 }
 
 /// Mean of the batches' losses (each DUET's mean over its units).
@@ -276,6 +305,8 @@ pub struct PolicyPretrainInputs {
     pub features: PathBuf,
     /// The tokenizer's `vocab.txt`.
     pub vocab: PathBuf,
+    /// A pre-training run folder whose checkpoint starts this run (continued pre-training); `None`: the seeded init.
+    pub init: Option<PathBuf>,
 }
 
 /// Pre-train DUET's policy on the world's train split with MLM, MRC, SAP (and OG for REVERIE), keeping the
@@ -321,8 +352,15 @@ pub fn pretrain_policy(
     }
 
     // HF BERT init (normal(std), LayerNorm 1, biases 0), seeded; LXMERT weights are not available offline.
-    let init = Weights::random(cfg.seed, cfg.init_std as f32, &device);
+    let init = match &inputs.init {
+        Some(dir) => Weights::from_safetensors(&dir.join(CHECKPOINT_FILE), &device)?,
+        None => Weights::random(cfg.seed, cfg.init_std as f32, &device),
+    };
     GlocalTextPathCmtPreTraining::load(init.root(), &cfg.model, &head_tasks)?;
+    if inputs.init.is_some() {
+        // Shapes were checked by `load`; a head this run does not train would be silently dropped.
+        init.ensure_all_used()?;
+    }
     let vars: HashMap<String, Var> =
         init.loaded_tensors().into_iter().map(|(k, t)| Ok((k, Var::from_tensor(&t)?))).collect::<Result<_>>()?;
     let sorted: BTreeMap<String, Var> = vars.clone().into_iter().collect();
@@ -345,11 +383,15 @@ pub fn pretrain_policy(
 
     let mut log = Log::in_dir(out)?;
     let bar = progress_bar(cfg.steps, progress);
-    let (acc0, loss0) = validate_sap(&model, &val_set)?;
-    let mut validation = vec![SapValidation { step: 0, accuracy: acc0, loss: loss0 }];
-    if let Some(log) = &mut log {
-        log.line(&serde_json::json!({"kind": "val", "step": 0, "sap_accuracy": acc0, "sap_loss": loss0}))?;
-    }
+    let validation_record = |step: usize, log: &mut Option<Log>| -> Result<SapValidation> {
+        let v = validate_sap(&model, &val_set)?;
+        if let Some(log) = log {
+            log.line(&serde_json::json!({"kind": "val", "step": step, "sap_accuracy": v.accuracy, "sap_loss": v.loss,
+                "sap_accuracy_other_text": v.accuracy_other_text}))?;
+        }
+        Ok(SapValidation { step, accuracy: v.accuracy, loss: v.loss, accuracy_other_text: v.accuracy_other_text })
+    };
+    let mut validation = vec![validation_record(0, &mut log)?];
     let mut best = (validation[0], snapshot()?);
     let total: f64 = tasks.iter().map(|t| t.1).sum();
     let mut task_rng = ChaCha8Rng::seed_from_u64(mix(cfg.seed, 0x7a5c));
@@ -386,13 +428,9 @@ pub fn pretrain_policy(
         bar.set_message(format!("{} {loss:.4}", task.name()));
         bar.inc(1);
         if s % cfg.eval_every == 0 || s == cfg.steps {
-            let (accuracy, vloss) = validate_sap(&model, &val_set)?;
-            let v = SapValidation { step: s, accuracy, loss: vloss };
+            let v = validation_record(s, &mut log)?;
             validation.push(v);
-            if let Some(log) = &mut log {
-                log.line(&serde_json::json!({"kind": "val", "step": s, "sap_accuracy": accuracy, "sap_loss": vloss}))?;
-            }
-            if accuracy > best.0.accuracy {
+            if v.accuracy > best.0.accuracy {
                 best = (v, snapshot()?);
             }
         }
@@ -412,7 +450,8 @@ pub fn pretrain_policy(
             ("best_step".to_owned(), report.best.step as f64),
             ("best_val_sap_accuracy".to_owned(), f64::from(report.best.accuracy)),
             ("best_val_sap_loss".to_owned(), f64::from(report.best.loss)),
-            ("initial_val_sap_accuracy".to_owned(), f64::from(acc0)),
+            ("best_val_sap_accuracy_other_text".to_owned(), f64::from(report.best.accuracy_other_text)),
+            ("initial_val_sap_accuracy".to_owned(), f64::from(report.validation[0].accuracy)),
             ("parameters".to_owned(), parameters as f64),
             ("train_episodes".to_owned(), train.episodes().len() as f64),
             ("val_episodes".to_owned(), val.episodes().len().min(cfg.val_episodes) as f64),

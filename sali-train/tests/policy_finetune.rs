@@ -59,7 +59,7 @@ fn pretrained_weights_become_the_navigation_model() {
     let f = fixture();
     let out = f.dir.path().join("pretrain");
     let cfg = PolicyPretrainConfig::tiny(TaskKind::Reverie, D, C, vocab_len(), 2, 0);
-    let pre = PolicyPretrainInputs { world: world_dir(), features: f.features.clone(), vocab: vocab() };
+    let pre = PolicyPretrainInputs { world: world_dir(), features: f.features.clone(), vocab: vocab(), init: None };
     pretrain_policy(&pre, &cfg, &Provenance::default(), Some(&out), false).unwrap();
     let (model_cfg, weights) = load_pretrained(&out).unwrap();
     assert_eq!(model_cfg, cfg.model);

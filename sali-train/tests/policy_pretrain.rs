@@ -35,7 +35,7 @@ fn data(f: &Fixture, task: TaskKind, split: &str, seed: u64) -> PolicyData {
 }
 
 fn inputs(f: &Fixture) -> PolicyPretrainInputs {
-    PolicyPretrainInputs { world: world_dir(), features: f.features.clone(), vocab: vocab() }
+    PolicyPretrainInputs { world: world_dir(), features: f.features.clone(), vocab: vocab(), init: None }
 }
 
 #[test]

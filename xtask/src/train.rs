@@ -236,6 +236,12 @@ pub struct PolicyPretrainArgs {
     /// Peak learning rate after warm-up (default: the small config's 3e-4).
     #[arg(long)]
     pub lr: Option<f64>,
+    /// Hidden width of the model (default: the small config's 64); heads = width / 16, FFN = 4 × width.
+    #[arg(long, conflicts_with = "init")]
+    pub hidden: Option<usize>,
+    /// Continue from this pre-training run's checkpoint (its manifest's model config is used).
+    #[arg(long)]
+    pub init: Option<PathBuf>,
     /// The split whose SAP accuracy picks the best checkpoint.
     #[arg(long, default_value = "val_unseen")]
     pub val_split: String,
@@ -424,12 +430,34 @@ fn policy_pretrain(args: &PolicyPretrainArgs) -> anyhow::Result<()> {
         PolicyTask::R2r => TaskKind::R2r,
         PolicyTask::Reverie => TaskKind::Reverie,
     };
-    let inputs =
-        PolicyPretrainInputs { world: args.world.clone(), features: args.features.clone(), vocab: args.vocab.clone() };
+    let inputs = PolicyPretrainInputs {
+        world: args.world.clone(),
+        features: args.features.clone(),
+        vocab: args.vocab.clone(),
+        init: args.init.clone(),
+    };
     let base = PolicyPretrainConfig::for_inputs(task, &inputs).context("sizing the model to the inputs")?;
     let data =
         sali_train::PolicyDataConfig { batch_size: args.batch.unwrap_or(base.data.batch_size), ..base.data.clone() };
+    let model = match (&args.init, args.hidden) {
+        (Some(dir), _) => {
+            let manifest = sali_train::load_manifest(&dir.join(sali_train::MANIFEST_FILE))
+                .with_context(|| format!("reading the pre-training run {}", dir.display()))?;
+            let run: PolicyPretrainConfig = serde_json::from_value(manifest.config)
+                .with_context(|| format!("{}: the manifest's config", dir.display()))?;
+            run.model
+        }
+        (None, Some(h)) if h == 0 || h % 16 != 0 => anyhow::bail!("--hidden {h}: must be a positive multiple of 16"),
+        (None, Some(h)) => sali_policy::Config {
+            hidden_size: h,
+            num_attention_heads: h / 16,
+            intermediate_size: 4 * h,
+            ..base.model.clone()
+        },
+        (None, None) => base.model.clone(),
+    };
     let cfg = PolicyPretrainConfig {
+        model,
         steps: args.steps,
         warmup_steps: args.steps / 10,
         lr: args.lr.unwrap_or(base.lr),
@@ -457,7 +485,10 @@ fn policy_pretrain(args: &PolicyPretrainArgs) -> anyhow::Result<()> {
         println!("  {t:<4} train probe loss {before:.4} -> {after:.4}");
     }
     for v in &report.validation {
-        println!("  step {:>6}  val SAP accuracy {:.3}  loss {:.4}", v.step, v.accuracy, v.loss);
+        println!(
+            "  step {:>6}  val SAP accuracy {:.3} (others' instructions {:.3})  loss {:.4}",
+            v.step, v.accuracy, v.accuracy_other_text, v.loss
+        );
     }
     println!("best: step {} val SAP accuracy {:.3}; wrote {}", report.best.step, report.best.accuracy, display(&out));
     Ok(())
@@ -475,6 +506,7 @@ fn policy(args: &PolicyArgs) -> anyhow::Result<()> {
                 world: args.world.clone(),
                 features: args.features.clone(),
                 vocab: args.vocab.clone(),
+                init: None,
             };
             PolicyPretrainConfig::for_inputs(task, &inputs).context("sizing the model to the inputs")?.model
         }
