@@ -364,10 +364,20 @@ impl Attention {
             Ok((vb.get(&[hidden, hidden], "weight", Init::Normal)?, vb.get(&[hidden], "bias", Init::Zeros)?))
         };
         let ((wq, bq), (wk, bk), (wv, bv)) = (part("query")?, part("key")?, part("value")?);
-        // Under autograd the concatenation is itself an op, so the gradient splits back into the three keys.
         let backend = vb.backend();
+        let scale = 1.0 / ((hidden / heads) as f64).sqrt();
+        if backend == Backend::Autograd {
+            // The stacked copy would be made once, here: an optimiser updates the `Var`s in place, so the forward
+            // would keep the load-time values while only the Vars moved. Training reads the three keys directly.
+            let proj = Projections::Separate {
+                query: Linear::from_parts(wq, bq, backend)?,
+                key: Linear::from_parts(wk, bk, backend)?,
+                value: Linear::from_parts(wv, bv, backend)?,
+            };
+            return Ok(Self { proj, heads, scale, backend });
+        }
         let qkv = Linear::from_parts(Tensor::cat(&[wq, wk, wv], 0)?, Tensor::cat(&[bq, bk, bv], 0)?, backend)?;
-        Ok(Self { proj: Projections::Fused(qkv), heads, scale: 1.0 / ((hidden / heads) as f64).sqrt(), backend })
+        Ok(Self { proj: Projections::Fused(qkv), heads, scale, backend })
     }
 
     /// Project a context once (cacheable when the context is fixed).
@@ -549,6 +559,34 @@ mod tests {
             c.expect("kv path"),
             fused.forward_self(&x, Some(&mask)).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap()
         );
+    }
+
+    /// Training updates `Var`s in place; a layer must read them at every call, never a copy made at load (the
+    /// stacked q/k/v once was one: the forward kept the initial values while the optimiser moved the keys).
+    #[test]
+    fn self_attention_under_autograd_follows_its_variables() {
+        let dev = Device::Cpu;
+        let (d, heads) = (16, 2);
+        let mut vars = std::collections::HashMap::new();
+        for name in ["query", "key", "value"] {
+            let w = Tensor::randn(0f32, 0.3, (d, d), &dev).expect("w");
+            vars.insert(format!("att.{name}.weight"), candle_core::Var::from_tensor(&w).expect("var"));
+            let b = Tensor::randn(0f32, 0.3, d, &dev).expect("b");
+            vars.insert(format!("att.{name}.bias"), candle_core::Var::from_tensor(&b).expect("var"));
+        }
+        let weights = crate::weights::Weights::from_vars(vars.clone(), &dev);
+        let live = Attention::load_self(weights.root().pp("att"), d, heads).expect("load");
+        let x = Tensor::randn(0f32, 1.0, (2, 5, d), &dev).expect("x");
+        let out = |a: &Attention| a.forward_self(&x, None).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let before = out(&live);
+        for v in vars.values() {
+            v.set(&(v.as_tensor() * 1.5).expect("scaled")).expect("set");
+        }
+        let reloaded = Attention::load_self(crate::weights::Weights::from_vars(vars, &dev).root().pp("att"), d, heads)
+            .expect("reload");
+        let after = out(&live);
+        assert_ne!(before, after, "the update reaches the forward");
+        assert_eq!(after, out(&reloaded), "the live layer and one loaded from the updated variables agree");
     }
 
     #[test]
