@@ -265,3 +265,25 @@ fn bad_inputs_are_typed_errors() {
     cfg.model.vocab_size = 100;
     assert!(matches!(pretrain_policy(&inputs(&f), &cfg, &provenance, None, false), Err(TrainError::Config(_))));
 }
+
+/// The checkpoint a run saves is the model it validated: reloaded (`init`), it scores the same SAP accuracy and
+/// loss before any step. (A layer that copied its weights at load once broke this: training moved the variables
+/// while the forward kept the copy.)
+#[test]
+fn a_saved_checkpoint_scores_what_it_scored_in_training() {
+    let f = fixture();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("weights");
+    let report = run(&f, TaskKind::R2r, 30, 3, Some(&out));
+    let best = report.best;
+    assert_eq!(best.step, 30, "the trained weights are the best ones at this seed (else the check is vacuous)");
+    let cfg = PolicyPretrainConfig { lr: 1e-30, ..PolicyPretrainConfig::tiny(TaskKind::R2r, D, C, vocab_len(), 1, 3) };
+    let again = PolicyPretrainInputs { init: Some(out.clone()), ..inputs(&f) };
+    let reloaded = pretrain_policy(&again, &cfg, &Provenance::default(), None, false).unwrap();
+    let v0 = reloaded.validation[0];
+    assert_eq!(v0.accuracy, best.accuracy);
+    assert!((v0.loss - best.loss).abs() < 1e-5, "SAP loss {} in training, {} reloaded", best.loss, v0.loss);
+    // A run from the seeded init instead is another model.
+    let fresh = pretrain_policy(&inputs(&f), &cfg, &Provenance::default(), None, false).unwrap();
+    assert!((fresh.validation[0].loss - best.loss).abs() > 1e-3);
+}
