@@ -273,6 +273,39 @@ fn imitation_rollout_matches_duet() {
 }
 
 /// The README's "node embeddings detached" bug must fail the gradient check (the loss itself is unchanged).
+/// An optimiser step updates the `Var`s in place: the live model must compute with the new values, exactly as a
+/// model loaded from them does (a weight copied at load once stayed behind, frozen at its initial values).
+#[test]
+fn the_navigation_model_under_training_follows_its_variables() {
+    let (Some(dir), Some(small)) = (shared("reference/duet-train-small"), shared("reference/duet-small")) else {
+        return;
+    };
+    let cfg = Config::from_file(&small.join("config.json")).expect("config");
+    let weights = Weights::trainable_from_safetensors(&small.join("weights.safetensors"), &Device::Cpu).expect("w");
+    let live = GlocalTextPathNavCMT::load(weights.root(), &cfg).expect("model");
+    let batch_path = dir.join("il_batch.safetensors");
+    let batch = TensorFile::load(&batch_path).expect("il_batch");
+    let reference = TensorFile::load(&dir.join("il_out.safetensors")).expect("il_out");
+    let meta = sali_policy::read_safetensors_metadata(&batch_path).expect("meta");
+    let meta: serde_json::Value = serde_json::from_str(&meta["json"]).expect("json");
+    let loss = |m: &GlocalTextPathNavCMT| {
+        let t = rollout_loss(m, &cfg, &batch, &reference, &meta, Nodes::Attached, &mut Report::default());
+        t.to_scalar::<f32>().expect("scalar")
+    };
+    let before = loss(&live);
+    let vars = weights.vars();
+    for (i, v) in vars.values().enumerate() {
+        // A different nudge per tensor, so no layer's change cancels out.
+        v.set(&v.as_tensor().affine(1.0 + 0.01 * (1 + i % 7) as f64, 0.003).expect("nudge")).expect("set");
+    }
+    let reloaded =
+        GlocalTextPathNavCMT::load(Weights::from_vars(vars.into_iter().collect(), &Device::Cpu).root(), &cfg)
+            .expect("reload");
+    let after = loss(&live);
+    assert_ne!(before, after, "the update reaches the loss");
+    assert_eq!(after, loss(&reloaded), "the live model and one loaded from the updated variables agree");
+}
+
 #[test]
 fn detached_node_embeddings_fail_the_imitation_gradients() {
     let Some(report) = imitation_run(Nodes::Detached) else { return };
@@ -294,11 +327,32 @@ fn imitation_run(nodes: Nodes) -> Option<Report> {
     let reference = TensorFile::load(&out_path).expect("il_out");
     let meta = sali_policy::read_safetensors_metadata(&batch_path).expect("meta");
     let meta: serde_json::Value = serde_json::from_str(&meta["json"]).expect("json");
+
+    let mut report = Report::default();
+    let ml_loss = rollout_loss(&model, &cfg, &batch, &reference, &meta, nodes, &mut report);
+    report.value("ml_loss", &ml_loss, reference.get("ml_loss").unwrap(), LOSS_ATOL);
+    let grads = ml_loss.backward().expect("backward");
+    let names = grad_names(&reference, tensor_names(&out_path).into_iter());
+    assert_eq!(names.len(), 26, "the README lists 26 IL gradients");
+    report.grads(&reference, &names, &grads, &weights.vars());
+    let norms = summary(&dir)["finetune_il"]["grad_norms"].as_object().cloned().expect("grad_norms");
+    report.grad_norms(&norms, &grads, &weights.vars());
+    Some(report)
+}
+
+/// The teacher-forced rollout of `il_batch` through `model`: its imitation loss, every activation compared on the way.
+fn rollout_loss(
+    model: &GlocalTextPathNavCMT,
+    cfg: &Config,
+    batch: &TensorFile,
+    reference: &TensorFile,
+    meta: &serde_json::Value,
+    nodes: Nodes,
+    report: &mut Report,
+) -> Tensor {
     let b = meta["batch_size"].as_u64().unwrap() as usize;
     let train_ml = meta["train_ml"].as_f64().unwrap();
     let d = cfg.hidden_size;
-
-    let mut report = Report::default();
     let text = model.forward_language(batch.get("txt_ids").unwrap(), batch.get("txt_masks").unwrap()).expect("text");
     report.value("txt_embeds", &text.txt_embeds, reference.get("txt_embeds").unwrap(), ACT_ATOL);
     let mut panos: Vec<(Tensor, Vec<Vec<u8>>)> = vec![];
@@ -384,12 +438,5 @@ fn imitation_run(nodes: Nodes) -> Option<Report> {
         step_sums.push(ce_sum);
     }
     let ml_loss = imitation_loss(&step_sums, train_ml, b).expect("ml_loss");
-    report.value("ml_loss", &ml_loss, reference.get("ml_loss").unwrap(), LOSS_ATOL);
-    let grads = ml_loss.backward().expect("backward");
-    let names = grad_names(&reference, tensor_names(&out_path).into_iter());
-    assert_eq!(names.len(), 26, "the README lists 26 IL gradients");
-    report.grads(&reference, &names, &grads, &weights.vars());
-    let norms = summary(&dir)["finetune_il"]["grad_norms"].as_object().cloned().expect("grad_norms");
-    report.grad_norms(&norms, &grads, &weights.vars());
-    Some(report)
+    ml_loss
 }
