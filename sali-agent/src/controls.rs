@@ -1,5 +1,6 @@
 //! The controls an agent's score is read against: a random walk (no model, no language), and the same episodes
-//! with the instructions of other paths (does the agent read the language at all?).
+//! with the instructions of other paths (does the agent read the language at all?), and REVERIE's random visible
+//! object at the agent's own stop (does it ground the object?).
 
 use std::collections::{BTreeMap, HashSet};
 
@@ -113,6 +114,21 @@ pub fn shuffle_instructions(episodes: &[Episode], seed: u64) -> Result<Vec<Episo
         .collect())
 }
 
+/// The object-grounding control of REVERIE: each episode keeps its trajectory but names an object drawn uniformly
+/// from those visible where it stopped (none when nothing is visible there), episode `k` drawing from `seed + k`.
+/// Its RGS is what stopping in the right place earns without reading which object the instruction means.
+pub fn random_objects(results: &mut [EpisodeResult], features: &dyn crate::FeatureSource, seed: u64) -> Result<()> {
+    for (k, r) in results.iter_mut().enumerate() {
+        let path = r.record.path();
+        let Some(stop) = path.last() else { continue };
+        let objects = &features.features(&r.scan, stop)?.objects;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_add(k as u64));
+        r.record.pred_obj_id =
+            (!objects.is_empty()).then(|| objects[rng.random_range(0..objects.len())].obj_id.clone());
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -149,5 +165,60 @@ mod tests {
         assert_eq!(shuffle_instructions(&eps, 3).unwrap(), shuffle_instructions(&eps, 3).unwrap());
         let one_path: Vec<Episode> = eps.iter().take(3).cloned().collect();
         assert!(shuffle_instructions(&one_path, 0).is_err());
+    }
+
+    /// Visible objects of viewpoint `vp`: "o1".."oN" where N is the viewpoint's number.
+    struct Objects;
+
+    impl crate::FeatureSource for Objects {
+        fn dim(&self) -> usize {
+            1
+        }
+
+        fn features(&self, _scan: &str, vp: &str) -> Result<std::sync::Arc<crate::ViewpointFeatures>> {
+            let n: usize = vp.trim_start_matches("v").parse().unwrap_or(0);
+            let objects = (1..=n)
+                .map(|k| crate::ObjectFeature {
+                    obj_id: format!("o{k}"),
+                    feature: vec![0.0],
+                    heading: 0.0,
+                    elevation: 0.0,
+                    box_fts: [0.0; 3],
+                })
+                .collect();
+            Ok(std::sync::Arc::new(crate::ViewpointFeatures { dim: 1, views: vec![0.0; 36], objects }))
+        }
+    }
+
+    #[test]
+    fn random_objects_name_an_object_visible_at_the_stop() {
+        let result = |stop: &str| EpisodeResult {
+            instr_id: stop.into(),
+            scan: "s".into(),
+            heading: 0.0,
+            record: EpisodeRecord {
+                legs: vec![vec!["v9".into()], vec![stop.into()]],
+                stop_probs: BTreeMap::new(),
+                steps: Vec::new(),
+                end: Some(EndReason::Stop),
+                pred_obj_id: Some("model's".into()),
+            },
+        };
+        let draw = |seed| {
+            let mut results: Vec<EpisodeResult> = (0..40).map(|k| result(&format!("v{}", k % 4))).collect();
+            random_objects(&mut results, &Objects, seed).unwrap();
+            results.into_iter().map(|r| r.record.pred_obj_id).collect::<Vec<_>>()
+        };
+        let picked = draw(3);
+        for (k, p) in picked.iter().enumerate() {
+            let visible = k % 4;
+            match p {
+                None => assert_eq!(visible, 0, "episode {k}: nothing visible, nothing named"),
+                Some(id) => assert!((1..=visible).any(|j| *id == format!("o{j}")), "episode {k}: {id}"),
+            }
+        }
+        let distinct: HashSet<_> = picked.iter().skip(3).step_by(4).collect();
+        assert!(distinct.len() > 1, "a draw, not always the first object");
+        assert_eq!(picked, draw(3), "same seed, same objects");
     }
 }

@@ -54,7 +54,7 @@ mod rules;
 mod world;
 
 pub use agent::{Agent, AgentConfig, EpisodeResult, submission, submission_json};
-pub use controls::{RandomWalkConfig, random_walk, shuffle_instructions};
+pub use controls::{RandomWalkConfig, random_objects, random_walk, shuffle_instructions};
 pub use duet_real::{
     DUET_MAX_INSTR_LEN, DuetRun, DuetRunConfig, EncodedEpisode, duet_env_order, duet_submission_json, load_duet_model,
     load_encoded_episodes, run_duet,

@@ -31,6 +31,9 @@ pub enum Control {
     ShuffledInstructions,
     /// No model: 5 moves to random unvisited neighbours (seeded by `--seed`).
     RandomWalk,
+    /// REVERIE: the agent's own trajectories, each naming a random object visible where it stopped (seeded by
+    /// `--seed`): the RGS that stopping right earns without grounding the object.
+    RandomObject,
 }
 
 /// What an agent run needs, from the flags.
@@ -56,6 +59,9 @@ pub struct AgentRun<'a> {
 }
 
 pub fn run(a: &AgentRun<'_>) -> anyhow::Result<()> {
+    if a.control == Control::RandomObject && a.task != TaskKind::Reverie {
+        bail!("--control random-object is REVERIE's (an R2R episode names no object)");
+    }
     let mut episodes = load_episodes(a.world, a.task, a.split)?;
     if let Some(n) = a.max_episodes {
         episodes.truncate(n);
@@ -229,7 +235,10 @@ fn run_agent(
     // Memory snapshots feed the pictures; only a short run keeps them all.
     let snapshots = (episodes.len() <= PICTURE_RUN_EPISODES).then_some(sali_graph::ExportConfig::default());
     let spec = RunSpec { policy: &policy, settings: &a.imagination, imagination, label: &label, snapshots };
-    let (results, seconds) = run_episodes(&ctx, connectivity, &spec, episodes)?;
+    let (mut results, seconds) = run_episodes(&ctx, connectivity, &spec, episodes)?;
+    if a.control == Control::RandomObject {
+        sali_agent::random_objects(&mut results, ctx.features.as_ref(), a.seed)?;
+    }
     if !a.json {
         let pictures = crate::eval_pictures::write(&crate::eval_pictures::PictureInputs {
             out: a.out,
@@ -256,7 +265,11 @@ fn run_agent(
         episodes.len(),
         seconds
     );
-    let control = if a.control == Control::ShuffledInstructions { ", shuffled instructions" } else { "" };
+    let control = match a.control {
+        Control::ShuffledInstructions => ", shuffled instructions",
+        Control::RandomObject => ", random visible object",
+        Control::None | Control::RandomWalk => "",
+    };
     Ok((results, format!("{} ({}{control})", a.imagination.label(), ctx.features_label)))
 }
 
