@@ -437,6 +437,5 @@ fn rollout_loss(
         report.value(&format!("{p}ce_sum"), &ce_sum, r("ce_sum"), LOSS_ATOL);
         step_sums.push(ce_sum);
     }
-    let ml_loss = imitation_loss(&step_sums, train_ml, b).expect("ml_loss");
-    ml_loss
+    imitation_loss(&step_sums, train_ml, b).expect("ml_loss")
 }
