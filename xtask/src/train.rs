@@ -242,6 +242,10 @@ pub struct PolicyPretrainArgs {
     /// Continue from this pre-training run's checkpoint (its manifest's model config is used).
     #[arg(long)]
     pub init: Option<PathBuf>,
+    /// The tasks and their mix ratios, `name[:ratio]` (ratio 1 when omitted), e.g. `sap` or `mlm,mrc:0.5,sap:2`
+    /// (default: every task of the task kind, ratio 1 each, as DUET).
+    #[arg(long, value_delimiter = ',', value_parser = parse_task_ratio)]
+    pub tasks: Option<Vec<(String, f64)>>,
     /// The split whose SAP accuracy picks the best checkpoint.
     #[arg(long, default_value = "val_unseen")]
     pub val_split: String,
@@ -425,6 +429,16 @@ fn imagine(model: &str, args: &ImagineArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `name[:ratio]` of `--tasks` (the names are checked by the config).
+fn parse_task_ratio(s: &str) -> Result<(String, f64), String> {
+    match s.split_once(':') {
+        None => Ok((s.to_owned(), 1.0)),
+        Some((name, ratio)) => {
+            Ok((name.to_owned(), ratio.parse().map_err(|e| format!("ratio of task {name:?}: {e}"))?))
+        }
+    }
+}
+
 fn policy_pretrain(args: &PolicyPretrainArgs) -> anyhow::Result<()> {
     let task = match args.task {
         PolicyTask::R2r => TaskKind::R2r,
@@ -461,6 +475,7 @@ fn policy_pretrain(args: &PolicyPretrainArgs) -> anyhow::Result<()> {
         steps: args.steps,
         warmup_steps: args.steps / 10,
         lr: args.lr.unwrap_or(base.lr),
+        tasks: args.tasks.clone().unwrap_or_else(|| base.tasks.clone()),
         data,
         seed: args.seed,
         eval_every: args.eval_every,
