@@ -157,27 +157,34 @@ fn bad_inputs_are_typed_errors() {
     assert!(matches!(err, TrainError::Io { .. }), "{err}");
 }
 
-/// The committed policy and its pre-training run load as `cargo xtask eval` and `train policy --init` read them,
-/// and their manifests agree with their files.
+/// The committed policies (R2R, REVERIE) and their pre-training runs load as `cargo xtask eval` and `train policy
+/// --init` read them, and their manifests agree with their files.
 #[test]
 fn committed_policy_weights_load() {
     let dir = common::root().join("fixtures/weights");
-    let (pre_cfg, pre) = load_pretrained(&dir.join("policy-pretrain-r2r")).unwrap();
-    let policy = dir.join("policy-r2r");
-    let cfg = sali_policy::Config::from_file(&policy.join(POLICY_CONFIG_FILE)).unwrap();
-    assert_eq!(cfg, pre_cfg, "fine-tuned from that pre-training run");
-    let model =
-        GlocalTextPathNavCMT::from_safetensors(&policy.join(POLICY_WEIGHTS_FILE), &cfg, &candle_core::Device::Cpu)
-            .unwrap();
-    assert_eq!(model.config().image_feat_size, 128, "the committed view encoder's D");
-    let saved = candle_core::safetensors::load(policy.join(POLICY_WEIGHTS_FILE), &candle_core::Device::Cpu).unwrap();
-    assert_eq!(saved.len(), pre.len());
-    let manifest = load_manifest(&policy.join(MANIFEST_FILE)).unwrap();
-    assert_eq!(manifest.model, "policy-r2r");
-    let config: PolicyFinetuneConfig = serde_json::from_value(manifest.config).unwrap();
-    assert_eq!(config.model, cfg);
-    for key in ["val_unseen_sr", "val_unseen_spl", "test_sr", "test_spl", "iterations_run"] {
-        assert!(manifest.metrics.contains_key(key), "manifest lacks {key}");
+    for (task, keys) in [
+        ("r2r", &["val_unseen_sr", "val_unseen_spl", "test_sr", "test_spl", "iterations_run"][..]),
+        ("reverie", &["val_unseen_sr", "val_unseen_spl", "val_unseen_rgs", "val_unseen_rgspl", "iterations_run"][..]),
+    ] {
+        let (pre_cfg, pre) = load_pretrained(&dir.join(format!("policy-pretrain-{task}"))).unwrap();
+        let policy = dir.join(format!("policy-{task}"));
+        let cfg = sali_policy::Config::from_file(&policy.join(POLICY_CONFIG_FILE)).unwrap();
+        assert_eq!(cfg, pre_cfg, "{task}: fine-tuned from that pre-training run");
+        assert_eq!(cfg.has_objects(), task == "reverie", "{task}: an object head for REVERIE only");
+        let model =
+            GlocalTextPathNavCMT::from_safetensors(&policy.join(POLICY_WEIGHTS_FILE), &cfg, &candle_core::Device::Cpu)
+                .unwrap();
+        assert_eq!(model.config().image_feat_size, 128, "the committed view encoder's D");
+        let saved =
+            candle_core::safetensors::load(policy.join(POLICY_WEIGHTS_FILE), &candle_core::Device::Cpu).unwrap();
+        assert_eq!(saved.len(), pre.len(), "{task}");
+        let manifest = load_manifest(&policy.join(MANIFEST_FILE)).unwrap();
+        assert_eq!(manifest.model, format!("policy-{task}"));
+        let config: PolicyFinetuneConfig = serde_json::from_value(manifest.config).unwrap();
+        assert_eq!(config.model, cfg);
+        for key in keys {
+            assert!(manifest.metrics.contains_key(*key), "{task}: manifest lacks {key}");
+        }
     }
 }
 
