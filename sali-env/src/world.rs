@@ -448,12 +448,19 @@ impl World {
                 ix: None,
                 instructions_l: None,
                 obj_id: None,
-                id: e.path_id.map_or(e.id.clone(), |p| p.to_string()),
+                id: released_id(&e),
                 path_id: None,
                 path: e.path.into_iter().take(1).collect(),
                 ..e
             })
             .collect()
+    }
+
+    /// REVERIE's test goals as the evaluation server keeps them: every goal field, under the id of the released
+    /// episode (its path id; `{path}_{object}` would not match the instruction ids an agent writes).
+    fn reverie_test_goals(&self) -> Vec<ReverieEpisode> {
+        let eps = self.reverie.get(&Split::Test).cloned().unwrap_or_default();
+        eps.into_iter().map(|e| ReverieEpisode { id: released_id(&e), ..e }).collect()
     }
 
     /// The files [`World::write`] writes, relative to its directory, sorted.
@@ -502,14 +509,16 @@ impl World {
         write_file(&dir.join("reverie").join("BBoxes.json"), &json(&self.bboxes))?;
         let goals = dir.join(TEST_GOALS_DIR);
         write_file(&goals.join("R2R_test.json"), &json(&self.r2r.get(&Split::Test).cloned().unwrap_or_default()))?;
-        write_file(
-            &goals.join("REVERIE_test.json"),
-            &json(&self.reverie.get(&Split::Test).cloned().unwrap_or_default()),
-        )?;
+        write_file(&goals.join("REVERIE_test.json"), &json(&self.reverie_test_goals()))?;
         let mut manifest = serde_json::to_vec_pretty(&WorldManifest::of(&self.config)).unwrap_or_default();
         manifest.push(b'\n');
         write_file(&dir.join("world.json"), &manifest)
     }
+}
+
+/// The id a REVERIE test episode is released under: its path id (the goal's `{path}_{object}` would name the object).
+fn released_id(e: &ReverieEpisode) -> String {
+    e.path_id.map_or(e.id.clone(), |p| p.to_string())
 }
 
 /// The folder of a world that holds its test split with goals (`R2R_test.json`, `REVERIE_test.json`): what an

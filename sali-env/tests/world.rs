@@ -358,3 +358,21 @@ fn writes_create_their_directory_and_failures_name_the_file() {
     assert!(err.to_string().contains("out.bin") && err.to_string().contains("disk full"), "{err}");
     assert_eq!(std::fs::read(&path).unwrap(), b"previous");
 }
+
+/// The evaluation server's REVERIE test goals carry the released episodes' ids (path ids), so a submission's
+/// instruction ids `{id}_{k}` find their goals; the goals keep the object the release hides.
+#[test]
+fn reverie_test_goals_are_keyed_like_the_released_episodes() {
+    let world = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/world");
+    let read =
+        |p: &str| -> Vec<Value> { serde_json::from_slice(&std::fs::read(world.join(p)).expect(p)).expect("JSON list") };
+    let (released, goals) = (read("reverie/REVERIE_test.json"), read("test_goals/REVERIE_test.json"));
+    assert!(!released.is_empty());
+    assert_eq!(released.len(), goals.len());
+    for (r, g) in released.iter().zip(&goals) {
+        assert_eq!(r["id"], g["id"]);
+        assert!(r.get("objId").is_none(), "the release hides the object");
+        assert!(g["objId"].is_u64(), "the goal copy keeps it");
+        assert_eq!(g["id"].as_str(), Some(g["path_id"].to_string().as_str()));
+    }
+}
