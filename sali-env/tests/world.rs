@@ -363,7 +363,7 @@ fn writes_create_their_directory_and_failures_name_the_file() {
 /// instruction ids `{id}_{k}` find their goals; the goals keep the object the release hides.
 #[test]
 fn reverie_test_goals_are_keyed_like_the_released_episodes() {
-    let world = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/world");
+    let world = Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/world");
     let read =
         |p: &str| -> Vec<Value> { serde_json::from_slice(&std::fs::read(world.join(p)).expect(p)).expect("JSON list") };
     let (released, goals) = (read("reverie/REVERIE_test.json"), read("test_goals/REVERIE_test.json"));
