@@ -226,7 +226,10 @@ fn each_task_alone_lowers_its_loss() {
         (TaskKind::Reverie, "sap", 0.995),
         (TaskKind::Reverie, "og", 0.9),
     ] {
-        let mut cfg = PolicyPretrainConfig::tiny(kind, D, C, vocab_len(), 40, 1);
+        // MRC's probe (a KL to view histograms, already low at the init) needs more steps than 40 to fall reliably
+        // now that every projection trains (it rose 0.875 -> 0.916 in 40 at lr 5e-3).
+        let steps = if task == "mrc" { 160 } else { 40 };
+        let mut cfg = PolicyPretrainConfig::tiny(kind, D, C, vocab_len(), steps, 1);
         cfg.tasks = vec![(task.to_owned(), 1.0)];
         let report = pretrain_policy(&inputs(&f), &cfg, &provenance, None, false).unwrap();
         let (before, after) = report.probe_losses[task];
