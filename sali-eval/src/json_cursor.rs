@@ -61,10 +61,11 @@ impl<'a> Cursor<'a> {
 
     /// `true`, `false` or `null`, as its text.
     pub(crate) fn keyword(&mut self) -> Option<&'a str> {
-        let rest = &self.s[self.i..];
-        let word = ["true", "false", "null"].into_iter().find(|w| rest.starts_with(w))?;
+        // Compared as bytes: no slicing of the text at a position that might not be a character boundary.
+        let rest = self.bytes().get(self.i..)?;
+        let word = ["true", "false", "null"].into_iter().find(|w| rest.starts_with(w.as_bytes()))?;
         self.i += word.len();
-        Some(&rest[..word.len()])
+        Some(word)
     }
 
     pub(crate) fn boolean(&mut self) -> Option<bool> {
