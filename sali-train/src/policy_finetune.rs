@@ -311,6 +311,33 @@ impl PolicyWorld {
     }
 }
 
+/// DUET's minibatches: a seeded shuffle of the training episodes, reshuffled when the next batch would run past
+/// the end (its last batch may be short when the batch size exceeds the episodes).
+pub(crate) struct Minibatches {
+    episodes: Vec<Episode>,
+    size: usize,
+    rng: ChaCha8Rng,
+    cursor: usize,
+}
+
+impl Minibatches {
+    pub(crate) fn new(mut episodes: Vec<Episode>, size: usize, seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        episodes.shuffle(&mut rng);
+        Self { episodes, size, rng, cursor: 0 }
+    }
+
+    pub(crate) fn next_batch(&mut self) -> &[Episode] {
+        if self.cursor + self.size > self.episodes.len() {
+            self.episodes.shuffle(&mut self.rng);
+            self.cursor = 0;
+        }
+        let start = self.cursor;
+        self.cursor += self.size;
+        &self.episodes[start..(start + self.size).min(self.episodes.len())]
+    }
+}
+
 /// `n` of `episodes` spread evenly over the list (every `len / n`-th, order kept; all when `n ≥ len`).
 ///
 /// A split's episodes come house by house, so its first `n` would validate on a few houses: a noisy selection.
@@ -344,7 +371,7 @@ pub fn finetune_policy(
     let device = Device::Cpu;
     let world = PolicyWorld::open(&inputs.world, &inputs.features, &inputs.vocab, cfg.task)?;
     world.features.file().ensure_feature_size(cfg.model.image_feat_size)?;
-    let mut train = world.episodes("train")?;
+    let train = world.episodes("train")?;
     let mut val = world.episodes(&cfg.val_split)?;
     let val_annotations = world.annotations(&cfg.val_split)?;
     if cfg.val_episodes > 0 {
@@ -402,19 +429,8 @@ pub fn finetune_policy(
     };
     keep(&best.1)?;
 
-    // DUET's minibatches: a seeded shuffle of the training episodes, reshuffled at wrap-around.
-    let mut order_rng = ChaCha8Rng::seed_from_u64(mix(cfg.seed, 0xf17e));
-    train.shuffle(&mut order_rng);
-    let mut cursor = 0usize;
-    let mut next_batch = |train: &mut Vec<Episode>| -> Vec<Episode> {
-        if cursor + cfg.batch_size > train.len() {
-            train.shuffle(&mut order_rng);
-            cursor = 0;
-        }
-        let b = train[cursor..(cursor + cfg.batch_size).min(train.len())].to_vec();
-        cursor += cfg.batch_size;
-        b
-    };
+    let train_episodes = train.len();
+    let mut train = Minibatches::new(train, cfg.batch_size, mix(cfg.seed, 0xf17e));
     let rollout_cfg = RolloutConfig {
         max_action_len: cfg.max_action_len,
         end: EndRule::BestStopProbability,
@@ -430,7 +446,7 @@ pub fn finetune_policy(
         for (r, feedback) in
             [Feedback::Teacher, Feedback::Sample { seed: mix(cfg.seed, it as u64) }].into_iter().enumerate()
         {
-            let batch = next_batch(&mut train);
+            let batch = train.next_batch().to_vec();
             let weight = if r == 0 { cfg.teacher_weight } else { 1.0 };
             let spec = TrainingRollout {
                 model: (&model).into(),
@@ -514,7 +530,7 @@ pub fn finetune_policy(
             ("initial_val_sr".to_owned(), first.sr),
             ("initial_val_spl".to_owned(), first.spl),
             ("parameters".to_owned(), parameters as f64),
-            ("train_episodes".to_owned(), train.len() as f64),
+            ("train_episodes".to_owned(), train_episodes as f64),
             ("val_episodes".to_owned(), val.len() as f64),
         ]);
         if let Some(rgs) = report.best.rgs {

@@ -17,9 +17,6 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use candle_core::{Device, Tensor, Var};
-use rand::SeedableRng;
-use rand::seq::SliceRandom;
-use rand_chacha::ChaCha8Rng;
 use sali_agent::{
     Agent, AgentConfig, EndRule, Episode, Feedback, ImaginationParts, MemoryMode, Policy, RolloutConfig,
     TreeImagination,
@@ -34,7 +31,7 @@ use crate::checkpoint::{Manifest, Provenance};
 use crate::error::{Result, TrainError};
 use crate::optim::{AdamW, AdamWConfig, DecayOrder};
 use crate::policy_finetune::{
-    AgentValidation, POLICY_CONFIG_FILE, POLICY_WEIGHTS_FILE, PolicyWorld, TrainingRollout, save_policy,
+    AgentValidation, Minibatches, POLICY_CONFIG_FILE, POLICY_WEIGHTS_FILE, PolicyWorld, TrainingRollout, save_policy,
     training_rollout,
 };
 use crate::view_data::mix;
@@ -233,7 +230,7 @@ pub fn finetune_sali(
     let device = Device::Cpu;
     let world = PolicyWorld::open(&inputs.world, &inputs.features, &inputs.vocab, cfg.task)?;
     world.features.file().ensure_feature_size(cfg.model.image_feat_size)?;
-    let mut train = path_subset(world.episodes("train")?, cfg.train_paths);
+    let train = path_subset(world.episodes("train")?, cfg.train_paths);
     let val = world.episodes(&cfg.val_split)?;
     let val = crate::policy_finetune::spread_episodes(val, cfg.val_episodes.max(1));
     let val_annotations = world.annotations(&cfg.val_split)?;
@@ -293,9 +290,8 @@ pub fn finetune_sali(
     let mut best = (validation[0], snapshot()?);
     keep(&best.1)?;
 
-    let mut order_rng = ChaCha8Rng::seed_from_u64(mix(cfg.seed, 0x5a11));
-    train.shuffle(&mut order_rng);
-    let mut cursor = 0usize;
+    let train_episodes = train.len();
+    let mut train = Minibatches::new(train, cfg.batch_size, mix(cfg.seed, 0x5a11));
     let rollout_cfg = RolloutConfig {
         max_action_len: cfg.max_action_len,
         end: EndRule::BestStopProbability,
@@ -314,12 +310,7 @@ pub fn finetune_sali(
         let mut losses = Vec::with_capacity(2);
         let mut parts = [0f32; 2];
         for (r, (feedback, weight)) in rollouts.into_iter().enumerate() {
-            if cursor + cfg.batch_size > train.len() {
-                train.shuffle(&mut order_rng);
-                cursor = 0;
-            }
-            let batch = &train[cursor..(cursor + cfg.batch_size).min(train.len())];
-            cursor += cfg.batch_size;
+            let batch = train.next_batch();
             let spec = TrainingRollout {
                 model: Policy::Sali(&model),
                 feedback,
@@ -393,7 +384,7 @@ pub fn finetune_sali(
             ("initial_val_sr".to_owned(), first.sr),
             ("initial_val_spl".to_owned(), first.spl),
             ("trained_parameters".to_owned(), trained_parameters as f64),
-            ("train_episodes".to_owned(), train.len() as f64),
+            ("train_episodes".to_owned(), train_episodes as f64),
             ("val_episodes".to_owned(), val.len() as f64),
             ("seconds_per_iteration".to_owned(), seconds_per_iteration),
         ]);
