@@ -239,8 +239,9 @@ pub struct PolicyPretrainReport {
     pub best_weights: HashMap<String, Tensor>,
 }
 
-/// SAP accuracy (fused logits vs the global label) and mean loss over fixed batches.
-fn validate_sap(model: &GlocalTextPathCmtPreTraining, batches: &[PretrainBatch]) -> Result<SapScore> {
+/// SAP accuracy (fused logits vs the global label), the same with other samples' instructions, and mean loss over
+/// fixed batches, as validation `step`.
+fn validate_sap(model: &GlocalTextPathCmtPreTraining, batches: &[PretrainBatch], step: usize) -> Result<SapValidation> {
     let (mut correct, mut correct_other, mut labelled, mut loss, mut n) = (0usize, 0usize, 0usize, 0f64, 0usize);
     for b in batches {
         let TaskLabels::Sap { global_act_labels, .. } = &b.labels else {
@@ -260,18 +261,12 @@ fn validate_sap(model: &GlocalTextPathCmtPreTraining, batches: &[PretrainBatch])
         n += b.batch();
     }
     let frac = |c: usize| c as f32 / labelled.max(1) as f32;
-    Ok(SapScore {
+    Ok(SapValidation {
+        step,
         accuracy: frac(correct),
         loss: (loss / n.max(1) as f64) as f32,
         accuracy_other_text: frac(correct_other),
     })
-}
-
-/// What one SAP validation measured.
-struct SapScore {
-    accuracy: f32,
-    loss: f32,
-    accuracy_other_text: f32,
 }
 
 /// `b` with each sample's instruction replaced by the next sample's (the last reads the first's); a batch of one
@@ -384,12 +379,12 @@ pub fn pretrain_policy(
     let mut log = Log::in_dir(out)?;
     let bar = progress_bar(cfg.steps, progress);
     let validation_record = |step: usize, log: &mut Option<Log>| -> Result<SapValidation> {
-        let v = validate_sap(&model, &val_set)?;
+        let v = validate_sap(&model, &val_set, step)?;
         if let Some(log) = log {
             log.line(&serde_json::json!({"kind": "val", "step": step, "sap_accuracy": v.accuracy, "sap_loss": v.loss,
                 "sap_accuracy_other_text": v.accuracy_other_text}))?;
         }
-        Ok(SapValidation { step, accuracy: v.accuracy, loss: v.loss, accuracy_other_text: v.accuracy_other_text })
+        Ok(v)
     };
     let mut validation = vec![validation_record(0, &mut log)?];
     let mut best = (validation[0], snapshot()?);
