@@ -68,7 +68,7 @@ pub use policy_data::{MlmVocab, PolicyData, PolicyDataConfig};
 pub use policy_finetune::{
     AgentValidation, FinetuneRecord, POLICY_CONFIG_FILE, POLICY_WEIGHTS_FILE, PolicyFinetuneConfig,
     PolicyFinetuneInputs, PolicyFinetuneReport, PolicyWorld, finetune_policy, load_pretrained, navigation_model,
-    spread_episodes,
+    pretraining_run, spread_episodes,
 };
 pub use policy_pretrain::{
     PolicyPretrainConfig, PolicyPretrainInputs, PolicyPretrainReport, PolicyStepRecord, SapValidation, pretrain_policy,

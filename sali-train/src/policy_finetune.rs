@@ -143,6 +143,15 @@ pub struct PolicyFinetuneInputs {
 
 /// The model config and weights of a pre-training run's directory, under the navigation model's keys.
 pub fn load_pretrained(dir: &Path) -> Result<(Config, HashMap<String, Tensor>)> {
+    let (manifest, model) = pretraining_run(dir)?;
+    let path = dir.join(&manifest.weights);
+    let tensors = candle_core::safetensors::load(&path, &Device::Cpu)
+        .map_err(|e| TrainError::Config(format!("{}: {e}", path.display())))?;
+    Ok((model.clone(), sali_policy::pretrain::navigation_weights(tensors, &model)?))
+}
+
+/// A pre-training run's manifest and the model config it records (an error for any other kind of run).
+pub fn pretraining_run(dir: &Path) -> Result<(Manifest, Config)> {
     let manifest = load_manifest(&dir.join(MANIFEST_FILE))?;
     if !manifest.model.starts_with("policy-pretrain") {
         return Err(TrainError::Config(format!(
@@ -153,10 +162,7 @@ pub fn load_pretrained(dir: &Path) -> Result<(Config, HashMap<String, Tensor>)> 
     }
     let model: Config = serde_json::from_value(manifest.config.get("model").cloned().unwrap_or_default())
         .map_err(|e| TrainError::Json { path: dir.join(MANIFEST_FILE), message: format!("config.model: {e}") })?;
-    let path = dir.join(&manifest.weights);
-    let tensors = candle_core::safetensors::load(&path, &Device::Cpu)
-        .map_err(|e| TrainError::Config(format!("{}: {e}", path.display())))?;
-    Ok((model.clone(), sali_policy::pretrain::navigation_weights(tensors, &model)?))
+    Ok((manifest, model))
 }
 
 /// One logged iteration.

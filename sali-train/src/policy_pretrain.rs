@@ -348,7 +348,16 @@ pub fn pretrain_policy(
 
     // HF BERT init (normal(std), LayerNorm 1, biases 0), seeded; LXMERT weights are not available offline.
     let init = match &inputs.init {
-        Some(dir) => Weights::from_safetensors(&dir.join(CHECKPOINT_FILE), &device)?,
+        Some(dir) => {
+            let (manifest, model) = crate::policy_finetune::pretraining_run(dir)?;
+            if model != cfg.model {
+                return Err(TrainError::Config(format!(
+                    "{}: the run's model config differs from this run's",
+                    dir.display()
+                )));
+            }
+            Weights::from_safetensors(&dir.join(&manifest.weights), &device)?
+        }
         None => Weights::random(cfg.seed, cfg.init_std as f32, &device),
     };
     GlocalTextPathCmtPreTraining::load(init.root(), &cfg.model, &head_tasks)?;

@@ -455,11 +455,9 @@ fn policy_pretrain(args: &PolicyPretrainArgs) -> anyhow::Result<()> {
         sali_train::PolicyDataConfig { batch_size: args.batch.unwrap_or(base.data.batch_size), ..base.data.clone() };
     let model = match (&args.init, args.hidden) {
         (Some(dir), _) => {
-            let manifest = sali_train::load_manifest(&dir.join(sali_train::MANIFEST_FILE))
-                .with_context(|| format!("reading the pre-training run {}", dir.display()))?;
-            let run: PolicyPretrainConfig = serde_json::from_value(manifest.config)
-                .with_context(|| format!("{}: the manifest's config", dir.display()))?;
-            run.model
+            sali_train::pretraining_run(dir)
+                .with_context(|| format!("reading the pre-training run {}", dir.display()))?
+                .1
         }
         (None, Some(h)) if h == 0 || h % 16 != 0 => anyhow::bail!("--hidden {h}: must be a positive multiple of 16"),
         (None, Some(h)) => sali_policy::Config {
